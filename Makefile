@@ -1,0 +1,41 @@
+# ScanLab: make setup | demo | test | bench | extension
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export NUMBA_CACHE_DIR := $(CURDIR)/.cache/numba
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: setup demo test test-core test-blender bench extension clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml requirements.txt
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (Python 3.11, as the bpy 5.0.1 wheel requires)"; exit 1; }
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip "setuptools>=68"
+	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -c "import scanlab, sys; assert 'bpy' not in sys.modules"
+	touch $(STAMP)
+
+demo: setup
+	$(VENV)/bin/scanlab demo --out out/demo --force
+
+test: setup
+	$(PY) -m pytest -q -ra --durations=15 $(PYTEST_ARGS)
+
+test-core: setup
+	$(PY) -m pytest -q -m "not blender" $(PYTEST_ARGS)
+
+test-blender: setup
+	$(PY) -m pytest -q -m blender $(PYTEST_ARGS)
+
+bench: setup
+	$(PY) -m bench
+
+extension: setup
+	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py build --source-dir . --output-dir dist
+
+clean:
+	rm -rf out dist .cache .pytest_cache

@@ -1,0 +1,205 @@
+"""Every method once: name, family, rigs, result type, parameters.
+
+The Blender panel, the operators and the command line are generated from this list, so a
+method registered here appears everywhere. A family package (``core/stereo`` ...) registers
+its methods on import; :func:`methods` imports the families on first use.
+
+A method's ``run(capture, params, progress=None, cancelled=None)`` takes a
+:class:`core.capture.Capture` and a dict of resolved parameters and returns a result from
+``core/results.py``. Two-view stereo methods also have ``pair(left, right, min_disparity,
+max_disparity, params, progress=None, cancelled=None) -> (H, W) float32`` disparity (NaN where
+no estimate) for rectified image pairs.
+"""
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+from .errors import RegistryError
+
+#: Method families, each a subpackage of core that registers its methods on import.
+FAMILIES = ("stereo", "multiview", "active", "photometric", "sfm", "surface")
+
+#: Result kinds a method may return (``core/results.py``).
+RESULT_KINDS = ("depth", "points", "voxels", "mesh", "normals", "cameras")
+
+_TRUE = ("1", "true", "yes", "on")
+_FALSE = ("0", "false", "no", "off")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a method.
+
+    ``type`` is ``int``, ``float``, ``bool`` or ``str``; ``choices`` restricts a ``str``;
+    ``min`` / ``max`` bound numbers (inclusive).
+    """
+
+    name: str
+    type: type
+    default: Any
+    help: str
+    min: Optional[float] = None
+    max: Optional[float] = None
+    choices: Optional[tuple] = None
+
+    def coerce(self, value, method="method"):
+        """Convert ``value`` (a Python value or a command-line string) and check its range."""
+        where = f"{method}: parameter {self.name}"
+        if self.type is bool:
+            if isinstance(value, bool):
+                v = value
+            elif isinstance(value, str) and value.lower() in _TRUE + _FALSE:
+                v = value.lower() in _TRUE
+            elif isinstance(value, int) and value in (0, 1):
+                v = bool(value)
+            else:
+                raise RegistryError(f"{where} must be true or false, got {value!r}")
+        elif self.type in (int, float):
+            if isinstance(value, bool):
+                raise RegistryError(f"{where} must be a number, got {value!r}")
+            try:
+                v = self.type(float(value)) if self.type is float else _to_int(value)
+            except (TypeError, ValueError):
+                raise RegistryError(f"{where} must be {'an integer' if self.type is int else 'a number'}, "
+                                    f"got {value!r}") from None
+            if v != v:  # NaN
+                raise RegistryError(f"{where} must be a number, got NaN")
+            if self.min is not None and v < self.min:
+                raise RegistryError(f"{where} = {v} is below its minimum {self.min}")
+            if self.max is not None and v > self.max:
+                raise RegistryError(f"{where} = {v} is above its maximum {self.max}")
+        else:
+            v = str(value)
+            if self.choices and v not in self.choices:
+                raise RegistryError(f"{where} = {v!r} is not one of {', '.join(self.choices)}")
+        return v
+
+    def to_json(self):
+        d = {"name": self.name, "type": self.type.__name__, "default": self.default,
+             "help": self.help}
+        for k in ("min", "max"):
+            if getattr(self, k) is not None:
+                d[k] = getattr(self, k)
+        if self.choices:
+            d["choices"] = list(self.choices)
+        return d
+
+
+def _to_int(value):
+    f = float(value)
+    if f != int(f):
+        raise ValueError(value)
+    return int(f)
+
+
+@dataclass(frozen=True)
+class Method:
+    """A registered reconstruction method."""
+
+    name: str
+    family: str
+    rigs: tuple
+    result: str
+    params: tuple
+    run: Callable
+    summary: str
+    pair: Optional[Callable] = None
+    label: str = ""
+
+    def param(self, name):
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise RegistryError(f"method {self.name} has no parameter {name!r}; its parameters are "
+                            f"{', '.join(p.name for p in self.params) or 'none'}")
+
+    def resolve(self, overrides=None):
+        """Defaults updated by ``overrides`` (name -> value or string), each checked."""
+        values = {p.name: p.default for p in self.params}
+        for name, value in (overrides or {}).items():
+            values[name] = self.param(name).coerce(value, self.name)
+        return values
+
+    def check_rig(self, rig):
+        if rig not in self.rigs:
+            raise RegistryError(f"method {self.name} does not fit rig {rig!r}; it works with "
+                                f"rig {', '.join(self.rigs)}. Methods for {rig!r}: "
+                                f"{', '.join(m.name for m in methods(rig=rig)) or 'none yet'}")
+
+    def to_json(self):
+        return {"name": self.name, "label": self.label or self.name, "family": self.family,
+                "rigs": list(self.rigs), "result": self.result, "summary": self.summary,
+                "pair": self.pair is not None,
+                "params": [p.to_json() for p in self.params]}
+
+
+_METHODS = {}
+_RIGS = {}
+_loaded = False
+
+
+def register(method):
+    """Add ``method`` (a :class:`Method`); a second method of the same name is an error."""
+    if method.name in _METHODS and _METHODS[method.name] is not method:
+        raise RegistryError(f"method {method.name!r} is registered twice")
+    if method.result not in RESULT_KINDS:
+        raise RegistryError(f"method {method.name!r}: result {method.result!r} is not one of "
+                            f"{RESULT_KINDS}")
+    _METHODS[method.name] = method
+    return method
+
+
+def register_rig(kind, summary, params=()):
+    """Declare a rig kind (its settings as :class:`Param`) so the CLI and panel can list it."""
+    _RIGS[kind] = {"kind": kind, "summary": summary, "params": tuple(params)}
+
+
+def _ensure_loaded():
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    importlib.import_module(f"{__package__}.rigs")
+    for family in FAMILIES:
+        try:
+            importlib.import_module(f"{__package__}.{family}")
+        except ModuleNotFoundError as err:
+            if err.name != f"{__package__}.{family}":
+                raise
+
+
+def methods(family=None, rig=None):
+    """Registered methods, optionally only those of ``family`` or fitting ``rig``."""
+    _ensure_loaded()
+    return [m for m in _METHODS.values()
+            if (family is None or m.family == family) and (rig is None or rig in m.rigs)]
+
+
+def get(name):
+    """The method called ``name``; an unknown name lists the known ones."""
+    _ensure_loaded()
+    if name not in _METHODS:
+        raise RegistryError(f"unknown method {name!r}; known methods: "
+                            f"{', '.join(sorted(_METHODS)) or 'none'}")
+    return _METHODS[name]
+
+
+def rigs():
+    """Declared rig kinds: kind -> {"kind", "summary", "params"}."""
+    _ensure_loaded()
+    return dict(_RIGS)
+
+
+def rig(kind):
+    _ensure_loaded()
+    if kind not in _RIGS:
+        raise RegistryError(f"unknown rig {kind!r}; known rigs: {', '.join(sorted(_RIGS))}")
+    return _RIGS[kind]
+
+
+def to_json():
+    """The whole registry as JSON-ready data (``scanlab methods --json``)."""
+    return {"methods": [m.to_json() for m in methods()],
+            "rigs": [{"kind": r["kind"], "summary": r["summary"],
+                      "params": [p.to_json() for p in r["params"]]} for r in rigs().values()]}
