@@ -1,2 +1,290 @@
+"""The ``scanlab`` command line.
+
+Every command prints progress (a bar with stage and ETA on a terminal, plain lines otherwise),
+and every user error prints one line ``scanlab: error: ...`` on stderr and exits non-zero.
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+class Progress:
+    """``progress(fraction, message)`` for the terminal: a bar on a TTY, plain lines otherwise."""
+
+    def __init__(self, stream=None, label=""):
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.start = time.monotonic()
+        self.label = label
+        self.last_line = None
+        self.last_fraction = -1.0
+
+    def __call__(self, fraction, message=""):
+        elapsed = time.monotonic() - self.start
+        eta = ""
+        if 0.02 < fraction < 1.0:
+            eta = f" ETA {_clock(elapsed * (1 - fraction) / fraction)}"
+        if self.tty:
+            width = 28
+            filled = int(round(fraction * width))
+            bar = "#" * filled + "." * (width - filled)
+            line = f"\r[{bar}] {fraction * 100:5.1f}% {message[:60]:<60}{eta}"
+            self.stream.write(line)
+            if fraction >= 1.0:
+                self.stream.write("\n")
+            self.stream.flush()
+        else:
+            line = f"{self.label}{fraction * 100:5.1f}% {message}"
+            if message != self.last_line or fraction >= self.last_fraction + 0.1 or fraction >= 1:
+                self.stream.write(f"[{_clock(elapsed)}] {line}{eta}\n")
+                self.stream.flush()
+                self.last_line, self.last_fraction = message, fraction
+
+    def done(self):
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _clock(seconds):
+    seconds = int(seconds)
+    return f"{seconds // 60}:{seconds % 60:02d}"
+
+
+def _parse_set(pairs):
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected NAME=VALUE")
+        k, v = item.split("=", 1)
+        if not k:
+            raise UsageError(f"--set {item!r}: the name is empty")
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _parser():
+    p = _Parser(prog="scanlab", description="ScanLab: virtual capture rigs and classic 3D "
+                "reconstruction methods (Blender + numba).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    s = sub.add_parser("methods", help="list the registered methods, rigs and parameters")
+    s.add_argument("--json", action="store_true", help="machine-readable output")
+
+    def object_args(s):
+        s.add_argument("object", metavar="OBJECT",
+                       help="mesh file (.obj .ply .stl .glb .gltf), FILE.blend with --object, or "
+                            "a built-in asset name (demo, sphere, cup, suzanne)")
+        s.add_argument("--object", dest="object_name", help="object name inside a .blend file")
+        s.add_argument("--rig", required=True, help="rig kind (see 'scanlab methods')")
+        s.add_argument("--resolution", nargs=2, type=int, metavar=("W", "H"))
+        s.add_argument("--samples", type=int, help="Cycles samples per pixel")
+        s.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+    s = sub.add_parser("scan", help="capture an object with a rig and reconstruct it")
+    object_args(s)
+    s.add_argument("--method", required=True)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a method parameter or rig setting (repeatable)")
+    s.add_argument("--out", required=True, metavar="DIR")
+
+    s = sub.add_parser("capture", help="render a capture folder of an object")
+    object_args(s)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", help="a rig setting")
+    s.add_argument("--out", required=True, metavar="CAPTURE")
+
+    s = sub.add_parser("reconstruct", help="run a method on a capture folder")
+    s.add_argument("capture", metavar="CAPTURE")
+    s.add_argument("--method", required=True)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.add_argument("--force", action="store_true")
+
+    s = sub.add_parser("stereo", help="disparity of a rectified image pair, as a PFM")
+    s.add_argument("left", metavar="LEFT")
+    s.add_argument("right", metavar="RIGHT")
+    s.add_argument("--method", default="ssd")
+    s.add_argument("--max-disp", type=int, required=True)
+    s.add_argument("--min-disp", type=int, default=0)
+    s.add_argument("--set", action="append", metavar="NAME=VALUE")
+    s.add_argument("--out", required=True, metavar="DISP.pfm")
+    s.add_argument("--force", action="store_true")
+
+    s = sub.add_parser("evaluate", help="bad-pixel rates of a disparity map against ground truth")
+    s.add_argument("disparity", metavar="DISP.pfm")
+    s.add_argument("ground_truth", metavar="GT.pfm")
+    s.add_argument("--mask", metavar="MASK.png", help="non-occluded mask (255 = evaluated)")
+    s.add_argument("--threshold", type=float, default=1.0)
+    s.add_argument("--error-image", metavar="PNG", help="where to write the error image")
+
+    s = sub.add_parser("demo", help="the main job on the built-in demo scene, with an HTML report")
+    s.add_argument("--out", default="out/demo", metavar="DIR")
+    s.add_argument("--force", action="store_true", help="replace an existing demo folder")
+    s.add_argument("--quick", action="store_true", help="fewer methods, smaller renders")
+    return p
+
+
+def _cmd_methods(args):
+    from .core import registry
+    if args.json:
+        print(json.dumps(registry.to_json(), indent=1))
+        return 0
+    print("Methods (use with --method; parameters with --set NAME=VALUE):")
+    for m in sorted(registry.methods(), key=lambda m: (m.family, m.name)):
+        print(f"  {m.name:<18} {m.family:<12} rigs: {', '.join(m.rigs):<24} -> {m.result}")
+        print(f"      {m.summary}")
+        for prm in m.params:
+            rng = ""
+            if prm.choices:
+                rng = f" one of {'|'.join(prm.choices)}"
+            elif prm.min is not None or prm.max is not None:
+                rng = f" in [{prm.min}, {prm.max}]"
+            print(f"      --set {prm.name}={prm.default!s:<8} {prm.type.__name__}{rng}: {prm.help}")
+    print("\nRigs (use with --rig; settings with --set NAME=VALUE):")
+    for kind, r in registry.rigs().items():
+        print(f"  {kind:<18} {r['summary']}")
+        for prm in r["params"]:
+            print(f"      --set {prm.name}={prm.default!s:<8} {prm.type.__name__}: {prm.help}")
+    return 0
+
+
+def _cmd_scan(args, progress):
+    from . import api
+    summary = api.scan(args.object, rig=args.rig, method=args.method, out=args.out,
+                       object_name=args.object_name, overrides=_parse_set(args.set),
+                       resolution=args.resolution, samples=args.samples, overwrite=args.force,
+                       progress=progress)
+    _print_summary(summary)
+    return 0
+
+
+def _cmd_capture(args, progress):
+    from . import api
+    path = api.capture(args.object, rig=args.rig, out=args.out, object_name=args.object_name,
+                       resolution=args.resolution, samples=args.samples,
+                       settings=_parse_set(args.set), overwrite=args.force, progress=progress)
+    print(f"capture written to {path}")
+    return 0
+
+
+def _cmd_reconstruct(args, progress):
+    from . import api
+    summary = api.reconstruct(args.capture, method=args.method, out=args.out,
+                              params=_parse_set(args.set), overwrite=args.force,
+                              progress=progress)
+    _print_summary(summary)
+    return 0
+
+
+def _print_summary(summary):
+    m = summary["metrics"]
+    print(f"{m['method']} on rig {m['rig']}: wrote {', '.join(summary['files'])} to {summary['out']}")
+    surf = m.get("surface")
+    if surf:
+        print(f"  accuracy (90 % of points within): {surf['accuracy']:.4g} m = "
+              f"{surf['accuracy_rel'] * 100:.2f} % of the diagonal; completeness at 1 %: "
+              f"{surf['completeness'] * 100:.1f} %")
+    print("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in m["timings"].items()))
+
+
+def _cmd_stereo(args, progress):
+    from . import api
+    from .core.io.images import read_image
+    from .core.io.pfm import write_pfm
+    from .core.errors import ScanLabError
+    if os.path.exists(args.out) and not args.force:
+        raise ScanLabError(f"{args.out} already exists; pass --force to replace it")
+    left, right = read_image(args.left), read_image(args.right)
+    t0 = time.perf_counter()
+    disp = api.stereo(left, right, method=args.method, max_disparity=args.max_disp,
+                      min_disparity=args.min_disp, progress=progress, **_parse_set(args.set))
+    write_pfm(args.out, disp)
+    valid = float((disp == disp).mean())
+    print(f"{args.method}: {disp.shape[1]}x{disp.shape[0]} disparity in "
+          f"{time.perf_counter() - t0:.2f} s, {valid * 100:.1f} % of pixels with an estimate, "
+          f"written to {args.out}")
+    return 0
+
+
+def _cmd_evaluate(args, progress):
+    import numpy as np
+    from .core.errors import FileFormatError
+    from .core.io.images import read_image, write_png
+    from .core.io.pfm import read_pfm
+    disp, gt = read_pfm(args.disparity), read_pfm(args.ground_truth)
+    if disp.shape != gt.shape:
+        raise FileFormatError(f"{args.disparity} is {disp.shape[1]}x{disp.shape[0]} but "
+                              f"{args.ground_truth} is {gt.shape[1]}x{gt.shape[0]}")
+    known = np.isfinite(gt)
+    masks = {"all": known}
+    if args.mask:
+        m = read_image(args.mask)
+        if m.shape[:2] != gt.shape:
+            raise FileFormatError(f"mask {args.mask} does not match the ground truth's size")
+        masks["nonocc"] = known & ((m if m.ndim == 2 else m[..., 0]) > 0.5)
+    err = np.abs(disp - gt)
+    bad = ~(err <= args.threshold)  # NaN (no estimate) counts as bad
+    print(f"threshold {args.threshold:g} px")
+    for name, m in masks.items():
+        have = m & np.isfinite(disp)
+        mean = float(err[have].mean()) if have.any() else float("nan")
+        print(f"  {name:<7} bad {bad[m].mean() * 100:6.2f} %   mean abs error {mean:.3f} px   "
+              f"({int(m.sum())} pixels, {have.sum() / max(1, m.sum()) * 100:.1f} % with an estimate)")
+    out = args.error_image or os.path.splitext(args.disparity)[0] + "_error.png"
+    img = np.zeros(gt.shape + (3,), np.float32)
+    e = np.clip(np.nan_to_num(err, nan=args.threshold * 4) / (args.threshold * 4), 0, 1)
+    img[..., 0] = np.where(known, e, 0)
+    img[..., 1] = np.where(known & ~bad, 1 - e, 0)
+    write_png(out, img)
+    print(f"  error image: {out} (green good, red bad, black unknown)")
+    return 0
+
+
+def _cmd_demo(args, progress):
+    from .demo import run_demo
+    report = run_demo(args.out, overwrite=args.force, quick=args.quick, progress=progress)
+    print(f"demo report: {report}")
+    return 0
+
+
 def main(argv=None):
-    print("stub")
+    """Entry point of the ``scanlab`` command; returns the exit code."""
+    from .core.errors import ScanLabError
+    try:
+        args = _parser().parse_args(argv)
+    except UsageError as err:
+        print(f"scanlab: error: {err}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    progress = Progress(label=f"{args.command}: ")
+    handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
+               "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
+               "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo}[args.command]
+    try:
+        return handler(args, progress)
+    except (ScanLabError, UsageError) as err:
+        progress.done() if progress.tty and progress.last_line else None
+        print(f"scanlab: error: {err}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("scanlab: interrupted; no partial output was left", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,365 @@
+"""The Python API: the same jobs as the ``scanlab`` command, as functions.
+
+``stereo`` needs only numpy images. ``capture`` and ``scan`` drive Blender through the ``bpy``
+module (imported on first use); ``reconstruct`` reads a capture folder written by Blender, by
+hand, or by a loader for real photographs.
+"""
+
+import json
+import os
+import time
+
+import numpy as np
+
+from .core import registry
+from .core.capture import Capture
+from .core.errors import InputError, RegistryError, ScanLabError
+from .core.io.atomic import atomic_folder
+
+__all__ = ["stereo", "capture", "reconstruct", "scan", "save_result", "evaluate_result"]
+
+
+def _as_image(a, what):
+    if isinstance(a, (str, os.PathLike)):
+        from .core.io.images import read_image
+        a = read_image(a)
+    a = np.asarray(a)
+    if a.dtype == np.uint8:
+        a = a.astype(np.float32) / 255.0
+    elif a.dtype == np.uint16:
+        a = a.astype(np.float32) / 65535.0
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[:, :, :3]
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
+        raise InputError(f"{what} must be an (H, W) or (H, W, 3) image, got shape {a.shape}")
+    if not np.issubdtype(a.dtype, np.number):
+        raise InputError(f"{what} must hold numbers, got dtype {a.dtype}")
+    return a.astype(np.float32)
+
+
+def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progress=None,
+           cancelled=None, **params):
+    """Disparity of a rectified stereo pair.
+
+    Parameters
+    ----------
+    left, right : (H, W) or (H, W, 3) array, or a path to an image file
+        The rectified pair (uint8, uint16 or float; colour or grey).
+    method : str
+        A two-view method of the registry (``scanlab methods``), e.g. ``"ssd"``.
+    max_disparity, min_disparity : int
+        Disparity search range in pixels (``x_left - x_right``).
+    **params
+        The method's parameters (see ``scanlab methods``).
+
+    Returns
+    -------
+    disparity : (H, W) float32
+        Disparity of the left image in pixels, NaN where there is no estimate.
+    """
+    m = registry.get(method)
+    if m.pair is None:
+        pairs = ", ".join(x.name for x in registry.methods() if x.pair is not None)
+        raise RegistryError(f"method {method!r} is not a two-view stereo method; use one of {pairs}")
+    left, right = _as_image(left, "left image"), _as_image(right, "right image")
+    for name, v in (("min_disparity", min_disparity), ("max_disparity", max_disparity)):
+        if isinstance(v, bool) or not float(v).is_integer():
+            raise InputError(f"{name} must be an integer number of pixels, got {v!r}")
+    values = m.resolve(params)
+    disp = m.pair(left, right, int(min_disparity), int(max_disparity), values,
+                  progress=progress, cancelled=cancelled)
+    return np.asarray(disp, dtype=np.float32)
+
+
+# --- Blender-side jobs -------------------------------------------------------------------------
+
+def _rig_settings(rig, resolution=None, samples=None, settings=None):
+    decl = registry.rig(rig)
+    values = {}
+    params = {p.name: p for p in decl["params"]}
+    raw = dict(settings or {})
+    if resolution is not None:
+        raw["resolution_x"], raw["resolution_y"] = resolution
+    if samples is not None:
+        raw["samples"] = samples
+    for name, value in raw.items():
+        if name not in params:
+            raise RegistryError(f"rig {rig} has no setting {name!r}; its settings are "
+                                f"{', '.join(params)}")
+        values[name] = params[name].coerce(value, f"rig {rig}")
+    return values
+
+
+def _split_overrides(method, rig, overrides):
+    """Split ``--set`` pairs into method parameters and rig settings (method first)."""
+    mparams, rparams = {}, {}
+    method_names = {p.name for p in method.params}
+    rig_names = {p.name for p in registry.rig(rig)["params"]}
+    for k, v in (overrides or {}).items():
+        if k in method_names:
+            mparams[k] = v
+        elif k in rig_names:
+            rparams[k] = v
+        else:
+            raise RegistryError(f"--set {k}: neither method {method.name} nor rig {rig} has it; "
+                                f"method parameters: {', '.join(sorted(method_names)) or 'none'}; "
+                                f"rig settings: {', '.join(sorted(rig_names))}")
+    return mparams, rparams
+
+
+_MESH_EXTS = (".obj", ".ply", ".stl", ".glb", ".gltf", ".blend")
+
+
+def _check_object_spec(obj, object_name):
+    """Fail early (before Blender starts) on a missing file or a .blend without --object."""
+    if not isinstance(obj, str) or not obj:
+        raise InputError(f"OBJECT must be a file path or a built-in asset name, got {obj!r}")
+    ext = os.path.splitext(obj)[1].lower()
+    if ext or os.sep in obj or "/" in obj:
+        if ext not in _MESH_EXTS:
+            raise InputError(f"{obj}: unsupported object file type {ext!r}; use one of "
+                             f"{', '.join(_MESH_EXTS)} or a built-in asset name")
+        if not os.path.isfile(obj):
+            raise InputError(f"object file {obj} does not exist")
+        if ext == ".blend" and not object_name:
+            raise InputError(f"{obj} is a .blend file: name the object with --object NAME")
+
+
+def _build_scene(obj, rig, object_name, settings):
+    from .addon import rigs, scene
+    _check_object_spec(obj, object_name)
+    scene.reset_scene()
+    target = scene.load_object(obj, object_name=object_name)
+    root = rigs.add_rig(rig, target, **settings)
+    return target, root
+
+
+def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samples=None,
+            settings=None, overwrite=False, progress=None, cancelled=None):
+    """Render a capture folder of an object with a rig fitted around it (needs ``bpy``).
+
+    Parameters
+    ----------
+    obj : str
+        A mesh file (.obj, .ply, .stl, .glb, .gltf), a .blend file (with ``object_name``), or the
+        name of a built-in asset (``demo``, ``sphere``, ``cup``, ``suzanne``).
+    rig : str
+        Rig kind (``scanlab methods`` lists them).
+    out : str
+        Capture folder to create; an existing one is replaced only with ``overwrite``.
+    resolution : (int, int), optional
+    samples : int, optional
+    settings : dict, optional
+        Rig settings (names and ranges as ``scanlab methods`` lists them).
+
+    Returns
+    -------
+    str
+        The capture folder.
+    """
+    if out is None:
+        raise InputError("capture: give an output folder (out=...)")
+    values = _rig_settings(rig, resolution, samples, settings)
+    _check_object_spec(obj, object_name)
+    if os.path.exists(out) and not overwrite:
+        raise ScanLabError(f"capture {os.path.abspath(out)} already exists; choose another folder "
+                           "or pass --force (overwrite=True) to replace it")
+    from .addon.capture import capture_rig
+    _, root = _build_scene(obj, rig, object_name, values)
+    return capture_rig(root, out, overwrite=overwrite, progress=progress, cancelled=cancelled)
+
+
+def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=False,
+                progress=None, cancelled=None):
+    """Run a method on a capture folder and write its outputs.
+
+    Writes ``result.ply`` (the object's surface, world coordinates), method-specific files
+    (``disparity.pfm`` and ``depth.pfm`` for image-based methods, ``voxels.npz``,
+    ``normals.exr`` ...) and ``metrics.json``.
+
+    Returns
+    -------
+    dict
+        ``result`` (the result object), ``metrics`` (dict), ``files`` (list of written names),
+        ``out`` (the folder).
+    """
+    if out is None:
+        raise InputError("reconstruct: give an output folder (out=...)")
+    cap = Capture.load(capture_dir)
+    m = registry.get(method)
+    m.check_rig(cap.rig)
+    values = m.resolve(params)
+    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+        summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
+    summary["out"] = os.path.abspath(out)
+    return summary
+
+
+def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=None):
+    t0 = time.perf_counter()
+    result = m.run(cap, values, progress=progress, cancelled=cancelled)
+    seconds = time.perf_counter() - t0
+    files = save_result(result, folder)
+    metrics = {"method": m.name, "rig": cap.rig, "params": values,
+               "timings": {"reconstruction_s": round(seconds, 3), **(extra_timings or {})}}
+    metrics.update(evaluate_result(result, cap))
+    with open(os.path.join(folder, "metrics.json"), "w", encoding="utf-8") as f:
+        json.dump(metrics, f, indent=1, default=_json_default)
+    files.append("metrics.json")
+    return {"result": result, "metrics": metrics, "files": files}
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def save_result(result, folder):
+    """Write a result's files into ``folder``; returns the names written.
+
+    ``result.ply`` is always the object's surface: the depth mesh (no triangles across depth
+    jumps, background removed by the object mask), the surface voxels, the points or the mesh.
+    """
+    kind = result.kind
+    files = []
+    if kind == "depth":
+        result.save(folder)
+        files += ["depth.pfm"] + (["disparity.pfm"] if result.disparity is not None else [])
+        result.to_mesh().save(os.path.join(folder, "result.ply"))
+    elif kind == "voxels":
+        result.save(os.path.join(folder, "voxels.npz"))
+        files.append("voxels.npz")
+        mesh = result.extras.get("mesh")
+        (mesh if mesh is not None else result.surface_points()).save(
+            os.path.join(folder, "result.ply"))
+    elif kind == "normals":
+        result.save(folder)
+        files += ["normals.exr"] + (["albedo.exr"] if result.albedo is not None else []) + \
+            (["depth.pfm"] if result.depth is not None else [])
+        surface = result.extras.get("mesh") or result.extras.get("points")
+        if surface is not None:
+            surface.save(os.path.join(folder, "result.ply"))
+    elif kind in ("points", "mesh"):
+        result.save(os.path.join(folder, "result.ply"))
+    elif kind == "cameras":
+        result.points.save(os.path.join(folder, "result.ply"))
+        writer = result.extras.get("write_model")
+        if writer is not None:
+            writer(os.path.join(folder, "sparse"))
+            files.append("sparse")
+    else:
+        raise ScanLabError(f"cannot save a result of kind {kind!r}")
+    if os.path.exists(os.path.join(folder, "result.ply")):
+        files.append("result.ply")
+    return files
+
+
+def evaluate_result(result, cap):
+    """Accuracy of a result against the capture's ground truth (empty when there is none)."""
+    from .core.metrics import accuracy_completeness
+    out = {}
+    diag = cap.diagonal
+    surface = cap.surface_points()
+    pts = None
+    if result.kind == "depth":
+        pts = result.to_points().points
+        cam = result.camera
+        if cap.has_ground_truth(cam.name, "depth"):
+            gt = cap.gt(cam.name, "depth")
+            valid = np.isfinite(gt)
+            if result.mask is not None:
+                valid &= result.mask
+            est = result.depth
+            have = valid & np.isfinite(est)
+            err = np.abs(est[have] - gt[have])
+            out["depth"] = {
+                "pixels": int(valid.sum()),
+                "coverage": float(have.sum() / max(1, valid.sum())),
+                "median_abs_error_m": float(np.median(err)) if err.size else None,
+                "within_1pct_diag": float(np.mean(err <= 0.01 * diag)) if err.size and diag else None,
+            }
+    elif result.kind == "voxels":
+        pts = result.surface_points().points
+    elif result.kind in ("points", "mesh", "cameras"):
+        pts = result.points if result.kind != "cameras" else result.points.points
+    elif result.kind == "normals":
+        cam = result.camera
+        if cap.has_ground_truth(cam.name, "normals"):
+            gt = cap.gt(cam.name, "normals")
+            mask = result.mask if result.mask is not None else np.linalg.norm(gt, axis=2) > 0.5
+            if cap.has_ground_truth(cam.name, "mask"):
+                mask = mask & cap.gt(cam.name, "mask")
+            dots = np.clip(np.sum(result.normals[mask] * gt[mask], axis=1), -1, 1)
+            ang = np.degrees(np.arccos(dots))
+            out["normals"] = {"mean_angle_deg": float(ang.mean()) if ang.size else None,
+                              "median_angle_deg": float(np.median(ang)) if ang.size else None}
+        surf = result.extras.get("mesh") or result.extras.get("points")
+        if surf is not None:
+            pts = surf.points
+    if pts is not None and surface is not None and diag and len(pts):
+        out["surface"] = accuracy_completeness(pts, surface, diag)
+    return out
+
+
+def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=None,
+         resolution=None, samples=None, overwrite=False, progress=None, cancelled=None,
+         save_blend=True):
+    """Capture an object and reconstruct it: the ``scanlab scan`` command (needs ``bpy``).
+
+    Parameters
+    ----------
+    obj, object_name, resolution, samples
+        As for :func:`capture`.
+    rig, method : str
+        Rig kind and method name (the method must fit the rig).
+    out : str
+        Output folder: ``capture/``, ``result.ply``, ``disparity.pfm`` / ``depth.pfm`` (image
+        methods), ``metrics.json`` and ``scene.blend``.
+    overrides : dict, optional
+        ``--set NAME=VALUE`` pairs: method parameters or rig settings.
+
+    Returns
+    -------
+    dict
+        As :func:`reconstruct`, plus ``capture`` (the capture folder) and ``blend``.
+    """
+    if out is None:
+        raise InputError("scan: give an output folder (out=...)")
+    from .core.progress import subrange
+    m = registry.get(method)
+    registry.rig(rig)
+    m.check_rig(rig)
+    mparams, rparams = _split_overrides(m, rig, overrides)
+    values = m.resolve(mparams)
+    settings = _rig_settings(rig, resolution, samples, rparams)
+    _check_object_spec(obj, object_name)
+    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+        from .addon.capture import capture_rig
+        from .addon.importers import import_result
+        t0 = time.perf_counter()
+        _, root = _build_scene(obj, rig, object_name, settings)
+        cap_dir = os.path.join(tmp, "capture")
+        capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.6), cancelled=cancelled)
+        t_capture = time.perf_counter() - t0
+        cap = Capture.load(cap_dir)
+        summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.6, 0.95), cancelled,
+                                {"capture_s": round(t_capture, 3)})
+        import_result(summary["result"], f"{method} scan", capture=cap)
+        if save_blend:
+            _save_blend(os.path.join(tmp, "scene.blend"))
+            summary["files"].append("scene.blend")
+    out = os.path.abspath(out)
+    summary.update(out=out, capture=os.path.join(out, "capture"),
+                   blend=os.path.join(out, "scene.blend") if save_blend else None)
+    return summary
+
+
+def _save_blend(path):
+    import bpy
+    bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False, copy=True)
+    for extra in (path + "1",):
+        if os.path.exists(extra):
+            os.remove(extra)

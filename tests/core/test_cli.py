@@ -1,0 +1,103 @@
+"""Command line: the registry listing, one-line user errors, the stereo and evaluate commands."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from scanlab.core.io.pfm import read_pfm, write_pfm
+
+SCANLAB = [sys.executable, "-m", "scanlab.cli"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run(SCANLAB + list(args), capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+def test_import_does_not_load_bpy():
+    code = "import sys, scanlab, scanlab.api, scanlab.core.registry as r; r.methods(); " \
+           "print('bpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_methods_json_lists_registry():
+    out = run("methods", "--json")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    names = {m["name"] for m in doc["methods"]}
+    assert "ssd" in names
+    ssd = next(m for m in doc["methods"] if m["name"] == "ssd")
+    assert "stereo" in ssd["rigs"] and ssd["result"] == "depth"
+    assert all({"name", "type", "default", "help"} <= set(p) for p in ssd["params"])
+    assert "stereo" in {r["kind"] for r in doc["rigs"]}
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("scan", "nope.obj", "--rig", "stereo", "--method", "ssd", "--out", "OUT"), "nope.obj"),
+    (("scan", "demo", "--rig", "warp", "--method", "ssd", "--out", "OUT"), "unknown rig"),
+    (("scan", "demo", "--rig", "stereo", "--method", "magic", "--out", "OUT"), "unknown method"),
+    (("reconstruct", "missing_capture", "--method", "ssd", "--out", "OUT"), "does not exist"),
+    (("stereo", "a.png", "b.png", "--max-disp", "16", "--out", "d.pfm"), "does not exist"),
+    (("frobnicate",), "invalid choice"),
+    (("stereo", "a.png"), "required"),
+])
+def test_user_errors_are_one_line(tmp_path, args, needle):
+    out = run(*args, cwd=tmp_path)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    assert lines[0].startswith("scanlab: error:") and needle in lines[0]
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "OUT").exists()
+
+
+def test_method_not_fitting_rig_lists_fitting_ones(tmp_path):
+    from scanlab.core import registry
+    others = [m for m in registry.methods() if "stereo" not in m.rigs]
+    if not others:
+        pytest.skip("only stereo methods are registered")
+    out = run("scan", "demo", "--rig", "stereo", "--method", others[0].name, "--out", "OUT",
+              cwd=tmp_path)
+    assert out.returncode == 2
+    assert "does not fit rig 'stereo'" in out.stderr and "ssd" in out.stderr
+
+
+def test_stereo_and_evaluate_commands(tmp_path, data_dir):
+    pair = data_dir / "middlebury-tsukuba"
+    disp_path = tmp_path / "disp.pfm"
+    out = run("stereo", str(pair / "left.png"), str(pair / "right.png"), "--method", "ssd",
+              "--max-disp", "16", "--out", str(disp_path))
+    assert out.returncode == 0, out.stderr
+    disp = read_pfm(disp_path)
+    gt = read_pfm(pair / "disp_left.pfm")
+    assert disp.shape == gt.shape
+    known = np.isfinite(gt)
+    bad = np.mean(~(np.abs(disp - gt)[known] <= 1.0))
+    ev = run("evaluate", str(disp_path), str(pair / "disp_left.pfm"), "--mask",
+             str(pair / "nonocc_left.png"), "--threshold", "1")
+    assert ev.returncode == 0, ev.stderr
+    line = next(ln for ln in ev.stdout.splitlines() if ln.strip().startswith("all"))
+    reported = float(line.split("bad")[1].split("%")[0])
+    assert reported == pytest.approx(100 * bad, abs=0.01)
+    assert os.path.exists(tmp_path / "disp_error.png")
+    # an existing output is never overwritten without --force
+    again = run("stereo", str(pair / "left.png"), str(pair / "right.png"), "--max-disp", "16",
+                "--out", str(disp_path))
+    assert again.returncode == 2 and "already exists" in again.stderr
+
+
+def test_evaluate_counts_missing_estimates_as_bad(tmp_path):
+    gt = np.full((10, 10), 5.0, np.float32)
+    est = gt.copy()
+    est[:5] = np.nan
+    write_pfm(tmp_path / "gt.pfm", gt)
+    write_pfm(tmp_path / "est.pfm", est)
+    ev = run("evaluate", str(tmp_path / "est.pfm"), str(tmp_path / "gt.pfm"))
+    assert ev.returncode == 0, ev.stderr
+    assert "bad  50.00 %" in ev.stdout
