@@ -133,6 +133,23 @@ def _parser():
     s.add_argument("--threshold", type=float, default=1.0)
     s.add_argument("--error-image", metavar="PNG", help="where to write the error image")
 
+    s = sub.add_parser("export", help="a capture as a COLMAP model, nerfstudio transforms.json "
+                       "or Middlebury stereo folder")
+    s.add_argument("capture", metavar="CAPTURE")
+    s.add_argument("--format", required=True, choices=("colmap", "nerfstudio", "middlebury"))
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.add_argument("--force", action="store_true")
+
+    s = sub.add_parser("import-capture", help="a capture folder from real photographs: a "
+                       "Middlebury folder (im0/im1/calib.txt) or images + calibration.json",
+                       description="FOLDER holds a Middlebury 2014 pair (im0.png, im1.png, "
+                       "calib.txt, optional disp0.pfm) or images with a calibration.json: "
+                       '{"rig": KIND, "cameras": [{"name", "image", "K", "R", "t", "mask"?}], '
+                       '"bounds_min"?, "bounds_max"?} with x_cam = R X + t (OpenCV axes).')
+    s.add_argument("folder", metavar="FOLDER")
+    s.add_argument("--out", required=True, metavar="CAPTURE")
+    s.add_argument("--force", action="store_true")
+
     s = sub.add_parser("demo", help="the main job on the built-in demo scene, with an HTML report")
     s.add_argument("--out", default="out/demo", metavar="DIR")
     s.add_argument("--force", action="store_true", help="replace an existing demo folder")
@@ -256,6 +273,20 @@ def _cmd_evaluate(args, progress):
     return 0
 
 
+def _cmd_export(args, progress):
+    from .core.io.exchange import export_capture
+    path = export_capture(args.capture, args.format, args.out, overwrite=args.force)
+    print(f"{args.format} export written to {path}")
+    return 0
+
+
+def _cmd_import_capture(args, progress):
+    from .core.io.exchange import import_capture
+    path = import_capture(args.folder, args.out, overwrite=args.force)
+    print(f"capture written to {path}")
+    return 0
+
+
 def _cmd_demo(args, progress):
     from .demo import run_demo
     report = run_demo(args.out, overwrite=args.force, quick=args.quick, progress=progress)
@@ -274,7 +305,8 @@ def main(argv=None):
     progress = Progress(label=f"{args.command}: ")
     handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
                "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
-               "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo}[args.command]
+               "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo,
+               "export": _cmd_export, "import-capture": _cmd_import_capture}[args.command]
     try:
         return handler(args, progress)
     except (ScanLabError, UsageError) as err:

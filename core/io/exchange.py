@@ -1,0 +1,295 @@
+"""Captures to and from other tools' formats.
+
+Export: COLMAP text model (``cameras.txt``, ``images.txt``, ``points3D.txt`` + images),
+nerfstudio ``transforms.json``, Middlebury 2014 stereo folder (``im0.png``, ``im1.png``,
+``calib.txt``, ``disp0.pfm``).
+
+Import: a Middlebury folder, or a folder of photographs with a ``calibration.json``::
+
+    {"rig": "ring",                                  # any rig kind the methods accept
+     "cameras": [{"name": "cam0", "image": "cam0.jpg",  # image file inside the folder
+                  "K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],
+                  "R": [[...], [...], [...]], "t": [tx, ty, tz],   # x_cam = R X + t
+                  "mask": "cam0_mask.png"}],          # optional object mask (white = object)
+     "bounds_min": [x, y, z], "bounds_max": [x, y, z]}  # optional: where the object is
+
+Width and height come from the images. Pixel (0, 0) is the centre of the top-left pixel (OpenCV);
+COLMAP's convention puts it at (0.5, 0.5), which the export accounts for.
+"""
+
+import json
+import os
+import re
+
+import numpy as np
+
+from ..camera import Camera
+from ..capture import Capture, CaptureWriter
+from ..errors import CaptureError, FileFormatError, ScanLabError
+from .atomic import atomic_folder, atomic_write_bytes, safe_join
+from .images import linear_to_srgb, read_image, write_png
+from .pfm import read_pfm, write_pfm
+
+FORMATS = ("colmap", "nerfstudio", "middlebury")
+
+
+def _rotation_to_quaternion(R):
+    """(3, 3) rotation -> (w, x, y, z) unit quaternion (COLMAP's order)."""
+    m = np.asarray(R, dtype=np.float64)
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0] * 4
+        q[0] = (m[k, j] - m[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (m[j, i] + m[i, j]) / s
+        q[1 + k] = (m[k, i] + m[i, k]) / s
+    q = np.asarray(q)
+    return q / np.linalg.norm(q) * (1 if q[0] >= 0 else -1)
+
+
+def quaternion_to_rotation(q):
+    """(w, x, y, z) -> (3, 3) rotation."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _first_image(cap, cam):
+    idx = cap.frames_of(cam.name)
+    if not idx:
+        raise CaptureError(f"camera {cam.name!r} has no frame to export")
+    return cap.image(idx[0])
+
+
+def _display(img):
+    return linear_to_srgb(np.clip(img, 0, 1))
+
+
+def export_capture(capture_dir, fmt, out, overwrite=False):
+    """Export a capture folder to ``fmt`` (one of :data:`FORMATS`) in the new folder ``out``."""
+    if fmt not in FORMATS:
+        raise ScanLabError(f"unknown export format {fmt!r}; use one of {', '.join(FORMATS)}")
+    cap = Capture.load(capture_dir)
+    with atomic_folder(out, overwrite=overwrite, what="export folder") as tmp:
+        {"colmap": _export_colmap, "nerfstudio": _export_nerfstudio,
+         "middlebury": _export_middlebury}[fmt](cap, tmp)
+    return os.path.abspath(out)
+
+
+def _export_colmap(cap, folder):
+    os.makedirs(os.path.join(folder, "images"))
+    cams, imgs = ["# CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]"], \
+        ["# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME", "# POINTS2D[] (none)"]
+    for i, cam in enumerate(cap.cameras, start=1):
+        K = cam.K
+        cams.append(f"{i} PINHOLE {cam.width} {cam.height} {K[0, 0]!r} {K[1, 1]!r} "
+                    f"{K[0, 2] + 0.5!r} {K[1, 2] + 0.5!r}")
+        q = _rotation_to_quaternion(cam.R)
+        imgs.append(f"{i} {' '.join(repr(float(v)) for v in q)} "
+                    f"{' '.join(repr(float(v)) for v in cam.t)} {i} {cam.name}")
+        imgs.append("")
+        write_png(os.path.join(folder, "images", f"{cam.name}.png"), _display(_first_image(cap, cam)))
+    for name, lines in (("cameras.txt", cams), ("images.txt", imgs),
+                        ("points3D.txt", ["# POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[]"])):
+        atomic_write_bytes(os.path.join(folder, name), ("\n".join(lines) + "\n").encode())
+
+
+def read_colmap_cameras(folder):
+    """Cameras of a COLMAP text model (PINHOLE / SIMPLE_PINHOLE) as core Cameras, by NAME."""
+    intr = {}
+    for ln in open(os.path.join(folder, "cameras.txt"), encoding="utf-8"):
+        w = ln.split()
+        if not w or w[0].startswith("#"):
+            continue
+        if w[1] == "PINHOLE":
+            fx, fy, cx, cy = map(float, w[4:8])
+        elif w[1] == "SIMPLE_PINHOLE":
+            fx, cx, cy = map(float, w[4:7])
+            fy = fx
+        else:
+            raise FileFormatError(f"COLMAP camera model {w[1]} is not supported (PINHOLE only)")
+        intr[w[0]] = (int(w[2]), int(w[3]), np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]]))
+    out = []
+    lines = [ln for ln in open(os.path.join(folder, "images.txt"), encoding="utf-8")
+             if not ln.startswith("#")]
+    for ln in lines[::2]:
+        w = ln.split()
+        if len(w) < 10:
+            continue
+        width, height, K = intr[w[8]]
+        out.append(Camera(w[9], width, height, K, quaternion_to_rotation(list(map(float, w[1:5]))),
+                          np.array(list(map(float, w[5:8])))))
+    return out
+
+
+def _export_nerfstudio(cap, folder):
+    os.makedirs(os.path.join(folder, "images"))
+    frames = []
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenCV camera axes -> OpenGL / Blender camera axes
+    for cam in cap.cameras:
+        c2w = np.eye(4)
+        c2w[:3, :3] = cam.R.T
+        c2w[:3, 3] = cam.center
+        rel = f"images/{cam.name}.png"
+        write_png(os.path.join(folder, rel), _display(_first_image(cap, cam)))
+        frames.append({"file_path": rel, "transform_matrix": (c2w @ flip).tolist(),
+                       "fl_x": cam.K[0, 0], "fl_y": cam.K[1, 1], "cx": cam.K[0, 2] + 0.5,
+                       "cy": cam.K[1, 2] + 0.5, "w": cam.width, "h": cam.height})
+    doc = {"camera_model": "OPENCV", "frames": frames}
+    atomic_write_bytes(os.path.join(folder, "transforms.json"), json.dumps(doc, indent=1).encode())
+
+
+def _rectified_pair(cap):
+    names = [c.name for c in cap.cameras]
+    if len(cap.cameras) < 2:
+        raise CaptureError("a Middlebury export needs a stereo pair (two cameras)")
+    left, right = (cap.camera("left"), cap.camera("right")) if {"left", "right"} <= set(names) \
+        else cap.cameras[:2]
+    rel = right.center - left.center
+    rel_cam = left.R @ rel
+    same_rot = np.abs(left.R - right.R).max() < 1e-6
+    same_k = np.abs(left.K[1] - right.K[1]).max() < 1e-6 and abs(left.K[0, 0] - right.K[0, 0]) < 1e-6
+    if not (same_rot and same_k and abs(rel_cam[1]) < 1e-6 * np.linalg.norm(rel) and
+            abs(rel_cam[2]) < 1e-6 * np.linalg.norm(rel) and rel_cam[0] > 0):
+        raise CaptureError("a Middlebury export needs a rectified parallel pair (same rotation and "
+                           "intrinsics, right camera along the left camera's +x); this capture's "
+                           "pair is converging or general")
+    return left, right, float(rel_cam[0])
+
+
+def _export_middlebury(cap, folder):
+    left, right, baseline = _rectified_pair(cap)
+    write_png(os.path.join(folder, "im0.png"), _display(_first_image(cap, left)))
+    write_png(os.path.join(folder, "im1.png"), _display(_first_image(cap, right)))
+    f = left.K[0, 0]
+    doffs = right.K[0, 2] - left.K[0, 2]
+    ndisp = 64
+    if cap.has_ground_truth(left.name, "depth"):
+        z = cap.gt(left.name, "depth")
+        disp = f * baseline / z - doffs
+        write_pfm(os.path.join(folder, "disp0.pfm"), disp)
+        ok = np.isfinite(disp)
+        if ok.any():
+            ndisp = int(np.ceil(disp[ok].max() / 16.0) * 16)
+    fmt = lambda K: "[%r 0 %r; 0 %r %r; 0 0 1]" % (K[0, 0], K[0, 2], K[1, 1], K[1, 2])
+    calib = (f"cam0={fmt(left.K)}\ncam1={fmt(right.K)}\ndoffs={doffs!r}\n"
+             f"baseline={baseline * 1000.0!r}\nwidth={left.width}\nheight={left.height}\n"
+             f"ndisp={ndisp}\n")
+    atomic_write_bytes(os.path.join(folder, "calib.txt"), calib.encode())
+
+
+def read_middlebury_calib(path):
+    """Parse a Middlebury 2014 ``calib.txt``: returns dict with K0, K1 (3, 3), doffs,
+    baseline (millimetres), width, height, ndisp."""
+    try:
+        text = open(path, encoding="utf-8").read()
+    except (OSError, UnicodeDecodeError) as err:
+        raise FileFormatError(f"cannot read {path}: {err}") from None
+    out = {}
+    for ln in text.splitlines():
+        if "=" not in ln:
+            continue
+        k, v = (s.strip() for s in ln.split("=", 1))
+        if k in ("cam0", "cam1"):
+            nums = re.findall(r"[-+0-9.eE]+", v)
+            if len(nums) != 9:
+                raise FileFormatError(f"{path}: {k} must be a 3x3 matrix [a b c; d e f; g h i]")
+            out["K0" if k == "cam0" else "K1"] = np.array(nums, dtype=np.float64).reshape(3, 3)
+        else:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v
+    for need in ("K0", "K1", "baseline"):
+        if need not in out:
+            raise FileFormatError(f"{path}: field {need[:-1] if need[0] == 'K' else need} "
+                                  "is missing")
+    if not out["baseline"] > 0:
+        raise FileFormatError(f"{path}: baseline must be positive (millimetres)")
+    return out
+
+
+def import_capture(folder, out, overwrite=False):
+    """Make a capture folder from real photographs.
+
+    ``folder`` is a Middlebury 2014 folder (``im0.png``, ``im1.png``, ``calib.txt``, optional
+    ``disp0.pfm``) or a folder with ``calibration.json`` (see the module docstring).
+    """
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise CaptureError(f"photo folder {folder} does not exist")
+    if os.path.isfile(os.path.join(folder, "calib.txt")):
+        return _import_middlebury(folder, out, overwrite)
+    if os.path.isfile(os.path.join(folder, "calibration.json")):
+        return _import_calibrated(folder, out, overwrite)
+    raise CaptureError(f"{folder} has neither calib.txt (Middlebury) nor calibration.json; "
+                       "see 'scanlab import-capture --help' for the calibration format")
+
+
+def _import_middlebury(folder, out, overwrite):
+    calib = read_middlebury_calib(os.path.join(folder, "calib.txt"))
+    left_img = read_image(safe_join(folder, "im0.png", "im0.png"))
+    right_img = read_image(safe_join(folder, "im1.png", "im1.png"))
+    if left_img.shape != right_img.shape:
+        raise CaptureError(f"{folder}: im0.png and im1.png differ in size")
+    h, w = left_img.shape[:2]
+    b = calib["baseline"] / 1000.0
+    R = np.diag([1.0, -1.0, -1.0])  # a camera at the origin looking down world -Z, Blender-style
+    left = Camera("left", w, h, calib["K0"], R, np.zeros(3))
+    right = Camera("right", w, h, calib["K1"], R, np.array([-b, 0.0, 0.0]))
+    with CaptureWriter(out, rig="stereo", overwrite=overwrite, image_format="png16",
+                       meta={"source": "middlebury", "folder": os.path.abspath(folder)},
+                       rig_params={"baseline": b}) as wr:
+        wr.add_camera(left)
+        wr.add_camera(right)
+        wr.add_frame("left", left_img, name="left")
+        wr.add_frame("right", right_img, name="right")
+        disp_path = os.path.join(folder, "disp0.pfm")
+        if os.path.isfile(disp_path):
+            disp = read_pfm(disp_path)
+            if disp.shape != (h, w):
+                raise CaptureError(f"{disp_path} does not match the images' size")
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z = calib["K0"][0, 0] * b / (disp + calib.get("doffs", 0.0))
+            z[~np.isfinite(z) | (z <= 0)] = np.nan
+            wr.add_ground_truth("left", depth=z)
+    return os.path.abspath(out)
+
+
+def _import_calibrated(folder, out, overwrite):
+    path = os.path.join(folder, "calibration.json")
+    try:
+        doc = json.load(open(path, encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CaptureError(f"{path} is not valid JSON: {err}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), list) or not doc["cameras"]:
+        raise CaptureError(f"{path}: field 'cameras' must be a non-empty list")
+    rig = doc.get("rig", "photos")
+    if not isinstance(rig, str):
+        raise CaptureError(f"{path}: field 'rig' must be a string")
+    with CaptureWriter(out, rig=rig, overwrite=overwrite, image_format="png16",
+                       meta={"source": "photos", "folder": os.path.abspath(folder)}) as wr:
+        for i, entry in enumerate(doc["cameras"]):
+            where = f"{path}: cameras[{i}]"
+            if not isinstance(entry, dict) or "image" not in entry:
+                raise CaptureError(f"{where} must be an object with an 'image' field")
+            img = read_image(safe_join(folder, entry["image"], f"{where}.image"))
+            cam = Camera.from_dict({**{k: entry.get(k) for k in ("name", "K", "R", "t")},
+                                    "width": img.shape[1], "height": img.shape[0]}, where=where)
+            wr.add_camera(cam)
+            wr.add_frame(cam.name, img, name=cam.name)
+            if entry.get("mask"):
+                m = read_image(safe_join(folder, entry["mask"], f"{where}.mask"), gray=True)
+                if m.shape != img.shape[:2]:
+                    raise CaptureError(f"{where}.mask does not match the image's size")
+                wr.add_ground_truth(cam.name, mask=m > 0.5)
+        if "bounds_min" in doc and "bounds_max" in doc:
+            wr.set_object(doc.get("object", "object"), doc["bounds_min"], doc["bounds_max"])
+    return os.path.abspath(out)
