@@ -33,13 +33,35 @@ def reconstruct(capture_dir, method="ssd", out=None, **kwargs):
     return _reconstruct(capture_dir, method=method, out=out, **kwargs)
 
 
+_ENV_SET = []
+
+
+def _numba_cache_in_user_folder():
+    """Point numba's cache at the extension's user folder (never inside the installed
+    extension), unless the environment already chose one."""
+    import os
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    try:
+        import bpy
+        path = bpy.utils.extension_path_user(__package__, path="numba", create=True)
+    except Exception:  # noqa: BLE001 - not loaded as an extension (plain "import scanlab")
+        return
+    os.environ["NUMBA_CACHE_DIR"] = path
+    _ENV_SET.append("NUMBA_CACHE_DIR")
+
+
 def register():
     """Blender entry point: register properties, operators and panels."""
+    _numba_cache_in_user_folder()
     from . import addon
     addon.register()
 
 
 def unregister():
     """Blender entry point: undo exactly what :func:`register` did."""
+    import os
     from . import addon
     addon.unregister()
+    while _ENV_SET:
+        os.environ.pop(_ENV_SET.pop(), None)

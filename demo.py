@@ -23,7 +23,7 @@ DEMO_ASSET = "demo"
 def _stereo_section(folder, progress, quick):
     """Stereo rig on the demo object: every two-view method side by side."""
     from . import api
-    from .addon import assets, rigs, scene
+    from .addon import scene, rigs, assets  # scene first: it imports bpy, which bmesh needs
     from .addon.capture import capture_rig
     from .addon.importers import import_result
 

@@ -26,7 +26,8 @@ def reset_scene():
     scene.cycles.device = "CPU"
     scene.cycles.use_denoising = False
     world = bpy.data.worlds.new("ScanLab World")
-    world.use_nodes = True
+    if world.node_tree is None:  # Blender < 5 starts without nodes
+        world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
     if bg is not None:
         bg.inputs["Color"].default_value = (0.3, 0.3, 0.3, 1.0)

@@ -20,3 +20,87 @@ register_rig("stereo", "two parallel cameras (optional toe-in) looking at the ob
     Param("toe_in_deg", float, 0.0, "each camera turned inward by this angle (degrees); "
           "non-zero makes a converging pair that is rectified before matching", min=0.0, max=45.0),
 ))
+
+#: Material override of the photometric rigs (the same object with different reflectance).
+MATERIAL = Param("material", str, "asis", "surface material: the object's own (asis), or a "
+                 "Diffuse BSDF (diffuse), glossy (diffuse + specular lobe), velvet (sheen) or "
+                 "metal override", choices=("asis", "diffuse", "glossy", "velvet", "metal"))
+
+register_rig("light_dome", "one fixed camera and N lights on a hemisphere, one linear, "
+             "undenoised render per light (photometric stereo)", COMMON + (
+    Param("lights", int, 12, "number of lights on the dome", min=3, max=256),
+    Param("elevation_min_deg", float, 20.0, "lowest light elevation above the plane facing "
+          "the camera (degrees)", min=0.0, max=89.0),
+    Param("elevation_max_deg", float, 70.0, "highest light elevation (degrees)", min=1.0, max=90.0),
+    Param("light_type", str, "sun", "distant suns (angle 0) or point lights with 1/r^2 falloff",
+          choices=("sun", "point")),
+    Param("light_distance", float, 0.0, "point lights: distance from the object's centre "
+          "(metres; 0 = 5 object radii)", min=0.0, max=1000.0),
+    Param("light_strength", float, 3.0, "sun irradiance (W/m^2); point power is set for the "
+          "same irradiance at the object's centre", min=0.0, max=1e6),
+    Param("orthographic", bool, False, "orthographic camera (distant viewer) instead of "
+          "perspective"),
+    MATERIAL,
+    Param("reference_spheres", bool, False, "place a chrome sphere, a diffuse sphere (albedo "
+          "0.8) and a sphere of the object's material in view, beside the object"),
+))
+
+register_rig("helmholtz", "reciprocal pairs: two cameras with radius-0 point lights at their "
+             "centres, each image lit from the other camera (Helmholtz stereo)", COMMON + (
+    Param("pairs", int, 3, "reciprocal pairs (2 x pairs cameras; every camera also pairs with "
+          "the reference)", min=3, max=32),
+    Param("spread_deg", float, 18.0, "cone half-angle of the cameras around the reference "
+          "view axis (degrees)", min=2.0, max=60.0),
+    MATERIAL,
+))
+
+register_rig("orbit", "one camera moving around the object (orbit, turntable or hand-held "
+             "path), one image per frame; the true poses are kept as ground truth only "
+             "(structure from motion)", COMMON + (
+    Param("frames", int, 60, "number of frames (camera positions) along the path", min=3,
+          max=2000),
+    Param("path", str, "orbit", "orbit: the camera circles the object; turntable: the object "
+          "turns in front of a fixed camera (equal steps about one axis); handheld: an orbit "
+          "with wandering height and distance and jitter", choices=("orbit", "turntable",
+                                                                     "handheld")),
+    Param("arc_deg", float, 360.0, "angle the path covers around the object (degrees)",
+          min=1.0, max=360.0),
+    Param("jitter", float, 0.0, "random displacement of each camera position (fraction of the "
+          "camera distance; handheld uses 0.02 when 0)", min=0.0, max=0.5),
+    Param("elevation_deg", float, 20.0, "height of the path above the object's centre "
+          "(degrees of elevation)", min=-89.0, max=89.0),
+    Param("orthographic", bool, False, "orthographic camera (the affine case of the "
+          "factorization) instead of perspective"),
+    Param("known_intrinsics", bool, True, "the methods may read the focal length and principal "
+          "point from the capture; otherwise they estimate the focal length"),
+))
+
+register_rig("turntable", "the object turned on a turntable through N angles in front of one "
+             "fixed camera (recorded as an equivalent ring of cameras), optional second ring",
+             COMMON + (
+    Param("views", int, 24, "turntable angles per ring (evenly spaced over 360 degrees)",
+          min=2, max=720),
+    Param("elevation_deg", float, 30.0, "camera elevation above the turntable plane through "
+          "the object centre (degrees)", min=-89.0, max=89.0),
+    Param("distance", float, 0.0, "camera distance to the object centre (metres); 0 = frame "
+          "the object from the focal length and margin", min=0.0, max=10000.0),
+    Param("second_ring", bool, False, "also capture every angle from a second elevation"),
+    Param("second_elevation_deg", float, -20.0, "elevation of the second ring (degrees)",
+          min=-89.0, max=89.0),
+))
+
+register_rig("ring", "N inward-looking cameras on one or more rings, or spread over a band "
+             "of the upper hemisphere, around the object", COMMON + (
+    Param("views", int, 24, "cameras per ring (with layout=hemisphere: in total)",
+          min=2, max=720),
+    Param("elevation_deg", float, 30.0, "elevation of the first ring (degrees); with "
+          "layout=hemisphere the lower edge of the band", min=-89.0, max=89.0),
+    Param("distance", float, 0.0, "camera distance to the object centre (metres); 0 = frame "
+          "the object from the focal length and margin", min=0.0, max=10000.0),
+    Param("rings", int, 1, "number of rings, spaced evenly from elevation_deg to "
+          "second_elevation_deg (alternate rings staggered by half a step)", min=1, max=16),
+    Param("second_elevation_deg", float, 60.0, "elevation of the last ring (degrees); with "
+          "layout=hemisphere the upper edge of the band", min=-89.0, max=89.0),
+    Param("layout", str, "rings", "rings, or a hemisphere band (Fibonacci spiral, equal area "
+          "per camera)", choices=("rings", "hemisphere")),
+))

@@ -1,0 +1,221 @@
+"""Built-in assets: textured objects to scan, built procedurally (no binary files needed).
+
+Every asset has a high-frequency, non-repeating texture (fractal noise in object space, in
+metres, into a Diffuse BSDF) so that window matching finds a unique match everywhere, and a
+Lambertian material so that photometric methods see what they assume. ``demo`` adds a
+differently textured ground plane, which the object mask excludes (its ``pass_index`` is 0).
+"""
+
+import math
+
+import bmesh
+import bpy
+import numpy as np
+
+from ..core.errors import InputError
+
+#: Names accepted by :func:`build_asset` (and by ``load_object`` / the command line).
+ASSETS = ("demo", "sphere", "cup", "suzanne")
+
+#: ``pass_index`` of the scanned object; the capture's object mask selects it.
+OBJECT_PASS_INDEX = 1
+
+
+def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.08, 0.06, 0.05),
+                   detail=2.0):
+    """A Diffuse BSDF whose colour is two octaves of fractal noise in object space.
+
+    Parameters
+    ----------
+    name : str
+        Material name (an existing material of that name is reused).
+    scale : float
+        Noise frequency in cycles per metre of object space; the finest detail is about
+        ``scale * 2**detail``, so keep a feature a few pixels wide at the render size
+        (finer detail only adds sampling noise that differs between the two views).
+    seed : float
+        The noise's 4th coordinate: different seeds give unrelated patterns.
+    detail : float
+        Octaves of each noise.
+    base, dark : (3,) float
+        Linear RGB of the light and dark ends of the pattern.
+    """
+    mat = bpy.data.materials.get(name)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 starts without nodes
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Roughness"].default_value = 0.0
+    coord = nt.nodes.new("ShaderNodeTexCoord")
+    coarse = nt.nodes.new("ShaderNodeTexNoise")
+    fine = nt.nodes.new("ShaderNodeTexNoise")
+    for node, s, w in ((coarse, scale, seed), (fine, scale * 4.0, seed + 17.0)):
+        node.noise_dimensions = "4D"
+        node.inputs["Scale"].default_value = s
+        node.inputs["W"].default_value = w
+        node.inputs["Detail"].default_value = detail
+        node.inputs["Roughness"].default_value = 0.6
+        nt.links.new(coord.outputs["Object"], node.inputs["Vector"])
+    mix = nt.nodes.new("ShaderNodeMath")
+    mix.operation = "MULTIPLY_ADD"  # coarse * 0.6 + fine * 0.4 (via the addend below)
+    mix.inputs[1].default_value = 0.6
+    add = nt.nodes.new("ShaderNodeMath")
+    add.operation = "MULTIPLY_ADD"
+    add.inputs[1].default_value = 0.4
+    nt.links.new(fine.outputs["Fac"], add.inputs[0])
+    nt.links.new(coarse.outputs["Fac"], mix.inputs[0])
+    nt.links.new(add.outputs[0], mix.inputs[2])
+    add.inputs[2].default_value = 0.0
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    # The mixed noise concentrates around 0.5: stretch 0.44..0.56 to full contrast.
+    ramp.color_ramp.elements[0].position = 0.44
+    ramp.color_ramp.elements[0].color = (*dark, 1.0)
+    ramp.color_ramp.elements[1].position = 0.56
+    ramp.color_ramp.elements[1].color = (*base, 1.0)
+    nt.links.new(mix.outputs[0], ramp.inputs["Fac"])
+    nt.links.new(ramp.outputs["Color"], bsdf.inputs["Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def _mesh_object(name, verts, faces, smooth=True):
+    """A mesh object from (N, 3) vertices and equal-sized polygons (M, k), via foreach_set."""
+    verts = np.asarray(verts, dtype=np.float32)
+    faces = np.asarray(faces, dtype=np.int32)
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(len(verts))
+    me.vertices.foreach_set("co", verts.ravel())
+    k = faces.shape[1]
+    me.loops.add(faces.size)
+    me.loops.foreach_set("vertex_index", faces.ravel())
+    me.polygons.add(len(faces))
+    me.polygons.foreach_set("loop_start", np.arange(0, faces.size, k, dtype=np.int32))
+    me.update(calc_edges=True)
+    me.validate()
+    me.shade_smooth() if smooth else me.shade_flat()
+    obj = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def _lathe(profile, segments):
+    """Surface of revolution about +Z of a (r, z) profile; endpoints with r == 0 become poles.
+
+    Returns vertices (N, 3) and triangles (M, 3) (quads split) with outward winding for a
+    profile that runs from the bottom pole outwards and up.
+    """
+    profile = np.asarray(profile, dtype=np.float64)
+    ang = np.arange(segments) * (2 * math.pi / segments)
+    ca, sa = np.cos(ang), np.sin(ang)
+    first_pole = profile[0, 0] == 0.0
+    last_pole = profile[-1, 0] == 0.0
+    ring = profile[int(first_pole):len(profile) - int(last_pole)]
+    nr = len(ring)
+    verts = np.stack([ring[:, 0, None] * ca, ring[:, 0, None] * sa,
+                      np.repeat(ring[:, 1, None], segments, 1)], axis=2).reshape(-1, 3)
+    idx = np.arange(nr * segments).reshape(nr, segments)
+    nxt = np.roll(idx, -1, axis=1)
+    a, b, c, d = idx[:-1], nxt[:-1], nxt[1:], idx[1:]
+    tris = [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    extra = []
+    if first_pole:
+        p = len(verts) + len(extra)
+        extra.append([0.0, 0.0, profile[0, 1]])
+        tris.append(np.stack([np.full(segments, p), nxt[0], idx[0]], -1))
+    if last_pole:
+        p = len(verts) + len(extra)
+        extra.append([0.0, 0.0, profile[-1, 1]])
+        tris.append(np.stack([idx[-1], nxt[-1], np.full(segments, p)], -1))
+    if extra:
+        verts = np.vstack([verts, extra])
+    return verts, np.concatenate(tris)
+
+
+def _cup():
+    """A cup (outer radius 0.4 m, height 0.7 m, wall 0.05 m) with a real concavity."""
+    r_out, r_in, h, floor = 0.40, 0.35, 0.70, 0.08
+    n = 12
+    profile = [(0.0, 0.0)]
+    profile += [(r_out * (1 - 0.15 * (1 - s)), 0.0) for s in np.linspace(0.3, 1, 4)]
+    profile += [(r_out * (1 + 0.1 * s), h * s) for s in np.linspace(0.05, 1, n)]
+    profile += [(r_in + 0.5 * (r_out * 1.1 - r_in), h + 0.02)]
+    profile += [(r_in * (1 + 0.1 * s), floor + (h - floor) * s) for s in np.linspace(1, 0.05, n)]
+    profile += [(r_in * s, floor) for s in np.linspace(0.8, 0.2, 4)]
+    profile += [(0.0, floor)]
+    verts, faces = _lathe(profile, 64)
+    return _mesh_object("Cup", verts, faces)
+
+
+def _sphere():
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=64, v_segments=32, radius=0.5)
+    me = bpy.data.meshes.new("Sphere")
+    bm.to_mesh(me)
+    bm.free()
+    me.shade_smooth()
+    obj = bpy.data.objects.new("Sphere", me)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.location = (0.0, 0.0, 0.5)
+    return obj
+
+
+def _suzanne():
+    bm = bmesh.new()
+    bmesh.ops.create_monkey(bm)
+    me = bpy.data.meshes.new("Suzanne")
+    bm.to_mesh(me)
+    bm.free()
+    me.shade_smooth()
+    obj = bpy.data.objects.new("Suzanne", me)
+    bpy.context.scene.collection.objects.link(obj)
+    mod = obj.modifiers.new("Subdivision", "SUBSURF")
+    mod.levels = mod.render_levels = 2
+    # Suzanne faces -Y, towards the default rig; lift her so she rests on z = 0.
+    obj.rotation_euler = (math.radians(-10.0), 0.0, 0.0)
+    obj.location = (0.0, 0.0, 0.62)
+    return obj
+
+
+def _ground(size=8.0):
+    bm = bmesh.new()
+    bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=size / 2)
+    me = bpy.data.meshes.new("Ground")
+    bm.to_mesh(me)
+    bm.free()
+    obj = bpy.data.objects.new("Ground", me)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.data.materials.append(noise_material("ScanLab Ground", scale=8.0, seed=5.0,
+                                             base=(0.45, 0.5, 0.55), dark=(0.04, 0.05, 0.06)))
+    obj.pass_index = 0
+    return obj
+
+
+def build_asset(name):
+    """Build the built-in asset ``name`` into the current scene.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`ASSETS`: ``demo`` (subdivided Suzanne on a textured ground plane),
+        ``sphere`` (radius 0.5 m), ``cup`` (with a concavity, for carving), ``suzanne``.
+
+    Returns
+    -------
+    bpy.types.Object
+        The object to scan (``pass_index`` = :data:`OBJECT_PASS_INDEX`).
+    """
+    builders = {"demo": _suzanne, "sphere": _sphere, "cup": _cup, "suzanne": _suzanne}
+    if name not in builders:
+        raise InputError(f"unknown asset {name!r}; assets are {', '.join(ASSETS)}")
+    obj = builders[name]()
+    obj.data.materials.append(noise_material("ScanLab Texture", scale=20.0, seed=1.0))
+    obj.pass_index = OBJECT_PASS_INDEX
+    if name == "demo":
+        _ground()
+    bpy.context.view_layer.update()
+    return obj

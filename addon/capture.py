@@ -1,0 +1,388 @@
+"""Render a rig into a capture folder: linear float images, calibration, ground truth.
+
+Images: Cycles on the CPU, denoising off, single-layer 32-bit EXR read back as float32.
+Ground truth of the chosen cameras: a separate 1-sample render with a 0.01 px pixel filter
+(depth, position and object index come from the first sample only; see BLENDER-NOTES) into one
+multilayer EXR, read with the OpenImageIO that ships inside Blender.
+Everything the capture changes in the scene is recorded and restored in a ``finally``; the
+folder is written through :class:`~scanlab.core.capture.CaptureWriter`, so a cancelled or failed
+capture leaves nothing.
+"""
+
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+
+import bpy
+import numpy as np
+from mathutils import Color, Euler, Matrix, Quaternion, Vector
+
+from ..core.capture import CaptureWriter
+from ..core.errors import FileFormatError, InputError
+from ..core.progress import check_cancelled, report
+from . import rigs
+from .convert import camera_from_blender, light_to_dict
+
+#: Points sampled on the true surface for accuracy / completeness metrics.
+SURFACE_POINTS = 100_000
+_BACKGROUND_DEPTH = 1e9  # Cycles writes 1e10 where a ray hits nothing
+
+
+# --- scene state ------------------------------------------------------------------------------
+class SceneState:
+    """Remembers attributes before they are changed and puts them back in reverse order."""
+
+    def __init__(self):
+        self._saved = []
+        self._seen = set()
+
+    def set(self, owner, attr, value):
+        key = (owner.as_pointer(), attr)
+        if key not in self._seen:
+            self._seen.add(key)
+            old = getattr(owner, attr)
+            if isinstance(old, (Matrix, Vector, Euler, Quaternion, Color)):
+                old = old.copy()  # mathutils values read from RNA are live views
+            self._saved.append((owner, attr, old))
+        setattr(owner, attr, value)
+
+    def restore(self):
+        errors = []
+        for owner, attr, value in reversed(self._saved):
+            try:
+                setattr(owner, attr, value)
+            except (ReferenceError, AttributeError, TypeError) as err:  # data deleted meanwhile
+                errors.append(f"{attr}: {err}")
+        self._saved.clear()
+        self._seen.clear()
+        return errors
+
+
+def _oiio():
+    """OpenImageIO from the bpy wheel (its site-packages is not on sys.path by default)."""
+    try:
+        import OpenImageIO
+    except ImportError:
+        site = os.path.join(bpy.utils.system_resource("PYTHON"), "lib",
+                            f"python{sys.version_info[0]}.{sys.version_info[1]}", "site-packages")
+        if site not in sys.path:
+            sys.path.append(site)
+        import OpenImageIO
+    return OpenImageIO
+
+
+def read_exr_layers(path):
+    """Every part of a (multilayer) EXR as float32 arrays by pass name ("Combined", "Depth"...).
+
+    Returns
+    -------
+    dict of str -> (H, W, C) float32
+        Row 0 at the top.
+    """
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise FileFormatError(f"cannot open render {path}: {oiio.geterror()}")
+    out = {}
+    try:
+        i = 0
+        while inp.seek_subimage(i, 0):
+            spec = inp.spec()
+            # the subimage index must be passed, otherwise every read returns part 0
+            px = inp.read_image(i, 0, 0, spec.nchannels, oiio.FLOAT)
+            name = spec.getattribute("name") or f"part{i}"
+            key = name.rsplit(".", 1)[-1] if "." in name else name
+            out[key] = np.asarray(px, dtype=np.float32).reshape(spec.height, spec.width,
+                                                                spec.nchannels)
+            i += 1
+    finally:
+        inp.close()
+    return out
+
+
+def read_exr_rgb(path):
+    """(H, W, 3) float32 RGB of a single-layer EXR render."""
+    layers = read_exr_layers(path)
+    img = next(iter(layers.values()))
+    if img.shape[2] >= 3:
+        return np.ascontiguousarray(img[:, :, :3])
+    return np.ascontiguousarray(np.repeat(img[:, :, :1], 3, axis=2))
+
+
+class _SigintDuringRender:
+    """Ctrl-C during a render: Blender catches the KeyboardInterrupt raised inside Cycles, ends
+    the render early and writes the partial image. Note it and raise it again afterwards, so a
+    Ctrl-C stops the capture (and the atomic writer leaves nothing) instead of being lost."""
+
+    def __init__(self):
+        self.hit = False
+        self.prev = None
+
+    def _handler(self, signum, frame):
+        self.hit = True
+        raise KeyboardInterrupt  # ends the Cycles render quickly
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            prev = signal.getsignal(signal.SIGINT)
+            if callable(prev):  # not when Ctrl-C is ignored or handled outside Python
+                self.prev = prev
+                signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        if self.prev is not None:
+            signal.signal(signal.SIGINT, self.prev)
+        if self.hit:
+            raise KeyboardInterrupt("interrupted during a render")
+        return False
+
+
+def _render(scene, path):
+    scene.render.filepath = path
+    with _SigintDuringRender():
+        bpy.ops.render.render(write_still=True, scene=scene.name)
+    if not os.path.isfile(path):
+        raise FileFormatError(f"Cycles did not write {path}")
+
+
+# --- render set-up ----------------------------------------------------------------------------
+def _setup_common(scene, state, settings):
+    r, cy = scene.render, scene.cycles
+    state.set(r, "engine", "CYCLES")
+    state.set(cy, "device", "CPU")
+    state.set(cy, "use_denoising", False)
+    state.set(cy, "use_adaptive_sampling", False)
+    state.set(r, "use_persistent_data", True)
+    state.set(r, "use_compositing", False)
+    state.set(r, "use_sequencer", False)
+    state.set(r, "use_single_layer", True)
+    state.set(r, "use_file_extension", False)
+    state.set(r, "resolution_percentage", 100)
+    state.set(r, "pixel_aspect_x", 1.0)
+    state.set(r, "pixel_aspect_y", 1.0)
+    if "resolution_x" in settings:
+        state.set(r, "resolution_x", settings["resolution_x"])
+        state.set(r, "resolution_y", settings["resolution_y"])
+    vs = scene.view_settings
+    state.set(vs, "view_transform", "Standard")
+    state.set(vs, "look", "None")
+    state.set(vs, "exposure", 0.0)
+    state.set(vs, "gamma", 1.0)
+    im = r.image_settings
+    state.set(im, "media_type", "IMAGE")
+    state.set(im, "file_format", "OPEN_EXR")
+    state.set(im, "color_mode", "RGB")
+    state.set(im, "color_depth", "32")
+    state.set(im, "exr_codec", "ZIP")
+    state.set(r, "filepath", r.filepath)
+    state.set(scene, "camera", scene.camera)
+
+
+def _setup_images(scene, state, settings):
+    state.set(scene.cycles, "samples", int(settings.get("samples", 16)))
+    state.set(scene.render, "film_transparent", False)
+    state.set(scene.render.image_settings, "media_type", "IMAGE")
+    state.set(scene.render.image_settings, "color_mode", "RGB")
+
+
+def _setup_ground_truth(scene, state):
+    view_layer = bpy.context.view_layer
+    state.set(scene.cycles, "samples", 1)
+    state.set(scene.cycles, "filter_width", 0.01)
+    state.set(scene.render, "film_transparent", True)
+    for p in ("use_pass_z", "use_pass_normal", "use_pass_object_index", "use_pass_position"):
+        state.set(view_layer, p, True)
+    state.set(scene.render.image_settings, "media_type", "MULTI_LAYER_IMAGE")
+    state.set(scene.render.image_settings, "color_depth", "32")
+
+
+def _apply_frame(scene, state, root, frame, target):
+    cam = frame["camera"]
+    state.set(scene, "camera", cam)
+    on = frame.get("lights")
+    for light in rigs.rig_lights(root):
+        state.set(light, "hide_render", not (on is None or light in on))
+    if frame.get("object_matrix") is not None:
+        state.set(target, "matrix_world", frame["object_matrix"])
+    if frame.get("camera_matrix") is not None:
+        state.set(cam, "matrix_world", frame["camera_matrix"])
+    bpy.context.view_layer.update()
+
+
+# --- object ground truth ----------------------------------------------------------------------
+def surface_samples(obj, n=SURFACE_POINTS, seed=0):
+    """Points uniformly distributed over the evaluated surface of ``obj``, world coordinates.
+
+    Returns
+    -------
+    points : (n, 3) float64
+    bounds : ((3,), (3,))
+        World axis-aligned bounds of the evaluated mesh vertices.
+    """
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(depsgraph)
+    me = ev.to_mesh()
+    try:
+        nv = len(me.vertices)
+        if nv == 0:
+            raise InputError(f"object {obj.name!r} has no vertices")
+        co = np.empty(nv * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        co = co.reshape(-1, 3).astype(np.float64)
+        me.calc_loop_triangles()
+        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
+        me.loop_triangles.foreach_get("vertices", tri)
+        tri = tri.reshape(-1, 3)
+    finally:
+        ev.to_mesh_clear()
+    M = np.array(obj.matrix_world, dtype=np.float64)
+    co = co @ M[:3, :3].T + M[:3, 3]
+    bounds = (co.min(axis=0), co.max(axis=0))
+    if len(tri) == 0:
+        return co[:0], bounds
+    a, b, c = co[tri[:, 0]], co[tri[:, 1]], co[tri[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(tri), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1.0  # fold the unit square onto the triangle: uniform barycentrics
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    pts = a[pick] + u[:, None] * (b[pick] - a[pick]) + v[:, None] * (c[pick] - a[pick])
+    return pts, bounds
+
+
+def _ground_truth(layers, pass_index):
+    depth = layers["Depth"][:, :, 0].copy()
+    alpha = layers["Combined"][:, :, 3] if "Combined" in layers else np.ones_like(depth)
+    background = (depth > _BACKGROUND_DEPTH) | (alpha <= 0.0)
+    depth[background] = np.nan
+    normals = layers["Normal"][:, :, :3].copy()
+    normals[background] = 0.0
+    mask = np.rint(layers["Object Index"][:, :, 0]) == pass_index
+    return depth, normals, mask
+
+
+# --- capture ----------------------------------------------------------------------------------
+def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"):
+    """Generator form of :func:`capture_rig`: yields ``(fraction, message)`` before each render,
+    returns the capture folder (``StopIteration.value``). Closing it midway cancels cleanly."""
+    scene = bpy.context.scene
+    kind = rigs.rig_kind(root)
+    if root.name not in scene.objects:
+        raise InputError(f"rig {root.name!r} is not in the current scene {scene.name!r}")
+    module = rigs.rig_module(kind)
+    settings = rigs.rig_settings(root)
+    target = rigs.rig_target(root)
+    cameras = rigs.rig_cameras(root)
+    if not cameras:
+        raise InputError(f"rig {root.name!r} has no cameras; rebuild it (scanlab.add_rig)")
+    frames = module.frames(root)
+    if not frames:
+        raise InputError(f"rig {root.name!r} describes no frames to render")
+    cam_names = rigs.capture_camera_names(root, frames)
+    gt_names = rigs.ground_truth_cameras(root, cam_names)
+    if out is None or not str(out):
+        raise InputError("capture needs an output folder")
+    meta = {"source": "blender", "blender": bpy.app.version_string, "renderer": "CYCLES",
+            "device": "CPU", "samples": int(settings.get("samples", 16)), "denoising": False,
+            "ground_truth_samples": 1, "ground_truth_filter_width": 0.01,
+            "scene": scene.name, "rig_object": root.name}
+    writer = CaptureWriter(out, rig=kind, overwrite=overwrite, image_format=image_format,
+                           rig_params=dict(settings, **rigs.rig_derived(root),
+                                           ground_truth=gt_names), meta=meta)
+    total = len(frames) + len(gt_names)
+    state = SceneState()
+    tmpdir = tempfile.mkdtemp(prefix="scanlab-render-")
+    t0 = time.perf_counter()
+    try:
+        with writer as w:
+            _setup_common(scene, state, settings)
+            bpy.context.view_layer.update()
+            points, bounds = surface_samples(target)
+            if hasattr(module, "prepare"):
+                module.prepare(root, scene, state, settings)
+            static = {c["scanlab_name"]: c for c in cameras}
+            for cam_name in cam_names:  # moving cameras are added at their frames
+                if cam_name in static:
+                    w.add_camera(camera_from_blender(static[cam_name], scene, cam_name))
+            w.lights = [light_to_dict(light) for light in rigs.rig_lights(root)]
+            _setup_images(scene, state, settings)
+            t_img = time.perf_counter()
+            for i, fr in enumerate(frames):
+                check_cancelled(cancelled)
+                name = rigs.frame_camera_name(fr)
+                yield i / total, f"rendering {fr.get('name', name)} ({i + 1}/{len(frames)})"
+                check_cancelled(cancelled)
+                _apply_frame(scene, state, root, fr, target)
+                if fr.get("camera_matrix") is not None and \
+                        not any(c.name == name for c in w.cameras):
+                    w.add_camera(camera_from_blender(fr["camera"], scene, name))
+                path = os.path.join(tmpdir, f"frame{i:04d}.exr")
+                _render(scene, path)
+                w.add_frame(name, read_exr_rgb(path), name=fr.get("name"), **fr.get("keys", {}))
+            t_gt = time.perf_counter()
+            _setup_ground_truth(scene, state)
+            # the mask is "object index == target's", so nothing else may share the index
+            state.set(target, "pass_index", 1)
+            for obj in scene.objects:
+                if obj != target and obj.pass_index == 1:
+                    state.set(obj, "pass_index", 0)
+            for j, cam_name in enumerate(gt_names):
+                check_cancelled(cancelled)
+                yield (len(frames) + j) / total, f"ground truth of {cam_name}"
+                check_cancelled(cancelled)
+                fr = next((f for f in frames if rigs.frame_camera_name(f) == cam_name), None) \
+                    or {"camera": static[cam_name]}
+                _apply_frame(scene, state, root, fr, target)
+                path = os.path.join(tmpdir, f"gt_{j}.exr")
+                _render(scene, path)
+                depth, normals, mask = _ground_truth(read_exr_layers(path), 1)
+                w.add_ground_truth(cam_name, depth=depth, normals=normals, mask=mask)
+            t_end = time.perf_counter()
+            w.set_object(target.name, bounds[0], bounds[1], surface_points=points)
+            w.meta["timings"] = {"images_s": round(t_gt - t_img, 3),
+                                 "ground_truth_s": round(t_end - t_gt, 3),
+                                 "total_s": round(t_end - t0, 3)}
+            w.meta["frames"] = len(frames)
+    finally:
+        state.restore()
+        bpy.context.view_layer.update()
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    return writer.folder
+
+
+def capture_rig(root, out, overwrite=False, progress=None, cancelled=None):
+    """Render every frame of the rig at ``root`` into the capture folder ``out``.
+
+    Parameters
+    ----------
+    root : bpy.types.Object
+        A rig root (:func:`scanlab.addon.rigs.add_rig`).
+    out : str
+        The capture folder to create.
+    overwrite : bool
+        Replace an existing folder (otherwise it is an error, raised before any render).
+    progress : callable(fraction, message), optional
+        Called before each render.
+    cancelled : callable() -> bool, optional
+        Polled between renders; True stops with :class:`~scanlab.core.errors.CancelledError`
+        and leaves no folder.
+
+    Returns
+    -------
+    str
+        The absolute path of the capture folder.
+    """
+    steps = capture_steps(root, out, overwrite=overwrite, cancelled=cancelled)
+    try:
+        while True:
+            fraction, message = next(steps)
+            report(progress, fraction, message)
+    except StopIteration as stop:
+        report(progress, 1.0, "capture written")
+        return stop.value

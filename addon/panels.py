@@ -1,0 +1,139 @@
+"""The N-panel "ScanLab" in the 3D view: Rig, Capture, Reconstruct, Results."""
+
+import json
+
+import bpy
+
+from ..core import registry
+from . import rigs
+
+
+class _Panel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "ScanLab"
+
+
+class SCANLAB_PT_main(_Panel, bpy.types.Panel):
+    bl_label = "ScanLab"
+    bl_idname = "SCANLAB_PT_main"
+
+    def draw(self, context):
+        s = context.scene.scanlab
+        if s.status:
+            self.layout.label(text=s.status, icon="INFO")
+
+
+class SCANLAB_PT_rig(_Panel, bpy.types.Panel):
+    bl_label = "Rig"
+    bl_parent_id = "SCANLAB_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scanlab
+        row = layout.row(align=True)
+        row.prop(s, "rig_kind", text="")
+        op = row.operator("scanlab.add_rig", text="Add", icon="ADD")
+        op.kind = s.rig_kind
+        root = rigs.find_rig(context.scene)
+        if root is None:
+            layout.label(text="Select the object to scan, then Add")
+            return
+        kind = root["scanlab_rig"]
+        box = layout.box()
+        box.label(text=root.name, icon="OUTLINER_OB_EMPTY")
+        target = root.get("scanlab_target")
+        box.label(text=f"Target: {getattr(target, 'name', '(missing)')}")
+        try:
+            params = registry.rig(kind)["params"]
+        except Exception:  # noqa: BLE001 - a rig whose kind is gone: show what is left
+            params = ()
+        for p in params:
+            if p.name in root.keys():
+                box.prop(root, f'["{p.name}"]', text=p.name.replace("_", " "))
+        box.prop(root, '["scanlab_ground_truth"]', text="ground truth")
+        row = box.row(align=True)
+        row.operator("scanlab.update_rig", icon="FILE_REFRESH")
+        row.operator("scanlab.remove_rig", text="", icon="X")
+
+
+class SCANLAB_PT_capture(_Panel, bpy.types.Panel):
+    bl_label = "Capture"
+    bl_parent_id = "SCANLAB_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scanlab
+        layout.prop(s, "capture_dir", text="")
+        layout.prop(s, "overwrite")
+        layout.operator("scanlab.capture", icon="RENDER_STILL")
+
+
+class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):
+    bl_label = "Reconstruct"
+    bl_parent_id = "SCANLAB_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scanlab
+        layout.prop(s, "method", text="")
+        try:
+            method = registry.get(s.method)
+        except Exception:  # noqa: BLE001 - no methods registered
+            layout.label(text="No reconstruction method is registered")
+            return
+        layout.label(text=method.summary)
+        col = layout.column(align=True)
+        for p in method.params:
+            key = f"{method.name}__{p.name}"
+            if hasattr(s.params, key):
+                col.prop(s.params, key)
+        layout.prop(s, "result_dir", text="")
+        op = layout.operator("scanlab.reconstruct", icon="PLAY")
+        op.method = s.method
+
+
+class SCANLAB_UL_results(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
+        layout.label(text=item.object_name, icon="MESH_DATA")
+        layout.label(text=item.summary)
+
+
+class SCANLAB_PT_results(_Panel, bpy.types.Panel):
+    bl_label = "Results"
+    bl_parent_id = "SCANLAB_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scanlab
+        layout.template_list("SCANLAB_UL_results", "", s, "results", s, "results_index", rows=3)
+        layout.operator("scanlab.import_result", icon="IMPORT")
+        if 0 <= s.results_index < len(s.results):
+            item = s.results[s.results_index]
+            obj = bpy.data.objects.get(item.object_name)
+            if obj is not None and "scanlab_metrics" in obj.keys():
+                try:
+                    metrics = json.loads(obj["scanlab_metrics"])
+                except (TypeError, ValueError):
+                    metrics = {}
+                col = layout.column(align=True)
+                for k, v in metrics.items():
+                    col.label(text=f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
+            if item.folder:
+                for fname in ("disparity.pfm", "depth.pfm", "normals.exr"):
+                    op = layout.operator("scanlab.open_image", text=f"Open {fname}")
+                    op.filepath = bpy.path.native_pathsep(f"{item.folder}/{fname}")
+
+
+CLASSES = (SCANLAB_PT_main, SCANLAB_PT_rig, SCANLAB_PT_capture, SCANLAB_PT_reconstruct,
+           SCANLAB_UL_results, SCANLAB_PT_results)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,102 @@
+"""Stereo rig: two cameras side by side (parallel, or each turned inward by ``toe_in_deg``).
+
+The pair looks at the target's bounding-box centre from the front (-Y) and :data:`ELEVATION_DEG`
+above; the distance is the smallest at which the object's vertices, scaled by ``margin`` about
+its bounding-box centre, lie inside both images.
+``baseline = 0`` means 1/8 of the camera distance. A sun light above and to the left of the
+cameras lights the object; the scene's world gives the fill.
+"""
+
+import math
+
+import numpy as np
+from mathutils import Matrix
+
+from . import DERIVED_PROP, SENSOR_MM, look_matrix, new_camera, new_light, rig_cameras, target_bounds, target_points
+from ...core.errors import InputError
+from ..convert import fov_half_angles
+
+#: Height of the viewpoint above the target centre, as an angle (degrees).
+ELEVATION_DEG = 20.0
+NAMES = ("left", "right")
+
+
+def _poses(d, b, toe):
+    """Camera-to-rig matrices (4, 4) of both cameras at distance d with baseline b."""
+    el = math.radians(ELEVATION_DEG)
+    back = np.array([0.0, -math.cos(el), math.sin(el)])  # from the centre towards the cameras
+    right = np.array([1.0, 0.0, 0.0])
+    out = []
+    for side in (-1.0, 1.0):
+        eye = d * back + side * b / 2.0 * right
+        # toe-in: turn about the camera's own up axis towards the centre line
+        out.append(look_matrix(eye, eye - back) @ Matrix.Rotation(side * toe, 4, "Y"))
+    return out
+
+
+def _fits(corners, poses, tx, ty):
+    for m in poses:
+        M = np.array(m)
+        Xc = (corners - M[:3, 3]) @ M[:3, :3]  # rig -> Blender camera axes (x right, y up, -z fwd)
+        z = -Xc[:, 2]
+        if np.any(z <= 0) or np.any(np.abs(Xc[:, 0]) > tx * z) or np.any(np.abs(Xc[:, 1]) > ty * z):
+            return False
+    return True
+
+
+def layout(corners, settings):
+    """(distance, baseline) at which the points ``corners`` (N, 3), relative to the object's
+    centre and scaled by the margin, appear inside both images (bisection on the distance)."""
+    hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM,
+                             settings["resolution_x"], settings["resolution_y"])
+    tx, ty = math.tan(hx), math.tan(hy)
+    toe = math.radians(settings["toe_in_deg"])
+    radius = float(np.linalg.norm(corners, axis=1).max())
+
+    def baseline(d):
+        return settings["baseline"] or d / 8.0
+
+    lo, hi = 1e-3 * radius, radius
+    for _ in range(60):
+        if _fits(corners, _poses(hi, baseline(hi), toe), tx, ty):
+            break
+        lo, hi = hi, hi * 2.0
+    else:
+        raise InputError("the object cannot be framed by the stereo pair: reduce the baseline "
+                         "or toe-in, or use a shorter focal length")
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _fits(corners, _poses(mid, baseline(mid), toe), tx, ty):
+            hi = mid
+        else:
+            lo = mid
+    return hi, baseline(hi)
+
+
+def build(root, target, settings):
+    """Place the root at the target centre and add the two cameras and a key light."""
+    lo, hi = target_bounds(target)
+    centre = (lo + hi) / 2.0
+    size = np.maximum(hi - lo, 1e-3)
+    # frame the vertices (not the box corners, which would leave the object small in view)
+    points = (target_points(target) - centre) * settings["margin"]
+    d, b = layout(points, settings)
+    root.matrix_world = Matrix.Translation(centre.tolist())
+    root.empty_display_size = float(size.max()) * 0.25
+    toe = math.radians(settings["toe_in_deg"])
+    clip_end = max(100.0, 20.0 * d)
+    for i, (name, m) in enumerate(zip(NAMES, _poses(d, b, toe))):
+        new_camera(root, name, i, m, settings["focal_mm"], clip_end=clip_end,
+                   clip_start=min(0.1, d / 100.0))
+    # what "auto" resolved to; capture stores these in rig_params over the settings
+    root[DERIVED_PROP] = {"baseline": b, "distance": d, "baseline_auto": not settings["baseline"]}
+    key_dir = np.array([-0.5, -0.6, 1.0])
+    key_dir /= np.linalg.norm(key_dir)
+    new_light(root, "key", 0, "SUN", look_matrix(key_dir * d, [0.0, 0.0, 0.0]), 3.0,
+              angle=math.radians(2.0))
+
+
+def frames(root):
+    """Left then right, each with the rig's light on."""
+    return [{"camera": cam, "lights": None, "object_matrix": None, "keys": {},
+             "name": cam["scanlab_name"]} for cam in rig_cameras(root)]

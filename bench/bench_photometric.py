@@ -1,0 +1,191 @@
+"""Photometric methods: speed and accuracy on numpy-rendered scenes, side by side with plain
+numpy / scipy baselines on the same input (``python -m bench photometric``).
+
+Figures: photometric stereo on 1024x1024 x 12 lights (target < 0.5 s on 2 cores) against a
+numpy pseudo-inverse; Poisson integration at 512x512 (target < 1 s) against scipy's default
+``spsolve``; Frankot-Chellappa; accuracy of every method on its synthetic scene.
+"""
+
+import os
+import time
+
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".cache",
+                                                      "numba"))
+
+import numpy as np  # noqa: E402
+
+
+def _best(fn, repeat=3):
+    out, best = None, np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def _row(label, seconds, extra=""):
+    print(f"  {label:<46} {seconds * 1000:9.1f} ms  {extra}", flush=True)
+
+
+def bench_lambertian():
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.lambertian import angular_error, photometric_stereo
+    from scanlab.core.photometric.lights import dome_stack
+
+    print("photometric stereo, 1024x1024, 12 suns (sphere fills 66 % of the frame)")
+    cap = S.lambertian_sphere(1024, 12)
+    I, L, _ = dome_stack(cap)
+    m = cap.gt("cam", "mask")
+    gt = cap.gt("cam", "normals")
+    photometric_stereo(I[:, :64, :64], L, m[:64, :64] | True)  # compile / load cache
+    for w in ("none", "shadow", "robust"):
+        t, (n, a, v) = _best(lambda: photometric_stereo(I, L, m, weighting=w))
+        _row(f"scanlab photometric_stereo weighting={w}", t,
+             f"mean error {np.nanmean(angular_error(n, gt, m)):.3f} deg")
+    full = np.ones_like(m)
+    t, _ = _best(lambda: photometric_stereo(I, L, full, weighting="shadow"))
+    _row("scanlab shadow, every pixel (1,048,576)", t)
+
+    S_ = L.direction * (L.strength / np.pi)[:, None]
+
+    def numpy_pinv():
+        G = np.linalg.pinv(S_) @ I[:, m]
+        rho = np.linalg.norm(G, axis=0)
+        return G / np.maximum(rho, 1e-12), rho
+    t, (G, _) = _best(numpy_pinv)
+    n = np.zeros(m.shape + (3,))
+    n[m] = G.T
+    _row("numpy pinv(L) @ I (no shadow handling)", t,
+         f"mean error {np.nanmean(angular_error(n, gt, m)):.3f} deg")
+
+
+def bench_integrate():
+    from scipy.sparse.linalg import spsolve  # noqa: F401
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.integrate import align_depth, integrate_normals
+
+    print("depth from normals, 512x512")
+    for label, model, full in (("sphere, orthographic", "orthographic", False),
+                               ("sphere, perspective", "perspective", False),
+                               ("bumpy plane, every pixel", "orthographic", True)):
+        if full:
+            cam = S.top_down_camera(512, 1.0)
+            depth, _, nrm = S.heightfield_gbuffer(cam, S.DEFAULT_BUMPS, 1.0)
+            unit = float(np.nanmax(depth) - np.nanmin(depth))
+            what = "of the relief"
+        else:
+            cam = S.top_down_camera(512, 1.1, model=model, height=8.0)
+            depth, _, nrm = S.sphere_gbuffer(cam, (0, 0, 0), 1.0)
+            unit, what = 1.0, "of the radius"
+        mask = np.isfinite(depth)
+        nrm = np.where(mask[..., None], nrm, 0)
+        for method in ("poisson", "frankot_chellappa"):
+            t, z = _best(lambda: integrate_normals(nrm, mask, cam, method), 2)
+            za = align_depth(z, depth, mask, cam.model == "perspective")
+            e = np.abs(za - depth)[mask]
+            _row(f"scanlab {method:<18} {label}", t,
+                 f"max {100 * e.max() / unit:.4f} %, rms {100 * np.sqrt(np.mean(e ** 2)) / unit:.4f} "
+                 f"% {what} ({int(mask.sum())} px)")
+    _spsolve_baseline()
+
+
+def _spsolve_baseline():
+    """The same Laplacian system solved by scipy's default spsolve (COLAMD ordering)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    n = 512
+    N = n * n
+    idx = np.arange(N).reshape(n, n)
+    a = np.concatenate([idx[:, :-1].ravel(), idx[:-1].ravel()])
+    b = np.concatenate([idx[:, 1:].ravel(), idx[1:].ravel()])
+    w = np.ones(len(a))
+    diag = np.bincount(a, w, N) + np.bincount(b, w, N) + 1e-9
+    A = sp.csc_matrix((np.concatenate([-w, -w, diag]),
+                       (np.concatenate([a, b, np.arange(N)]), np.concatenate([b, a, np.arange(N)]))),
+                      shape=(N, N))
+    r = np.random.default_rng(0).standard_normal(N)
+    r -= r.mean()
+    t = time.perf_counter()
+    spla.spsolve(A, r)
+    _row("scipy spsolve (COLAMD), 512x512 Laplacian solve only", time.perf_counter() - t)
+
+
+def bench_calibration():
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.calibration import calibrate_lights
+    from scanlab.core.photometric.lights import LightArrays
+
+    print("chrome-sphere calibration, 12 suns, spheres of ~58 px radius in 256x256")
+    for model in ("perspective", "orthographic"):
+        cap = S.chrome_scene(256, 12, model=model)
+        t, (L, info) = _best(lambda: calibrate_lights(cap))
+        true = LightArrays.from_dicts(cap.meta["true_lights"])
+        ang = np.degrees(np.arccos(np.clip(np.sum(L.direction * true.direction, 1), -1, 1)))
+        _row(f"scanlab calibrate_lights {model}", t,
+             f"direction error max {ang.max():.3f} mean {ang.mean():.3f} deg, strength error "
+             f"max {100 * np.abs(L.strength / true.strength - 1).max():.2f} %")
+
+
+def bench_example_based():
+    from scanlab.core import registry
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.lambertian import angular_error
+
+    print("glossy bumpy plane (Blinn-Phong ks 0.5, m 30), 12 suns, 256x448 with reference sphere")
+    cap = S.bumpy_plane(256, 12, cast_shadows=False, brdf="blinn_phong", ks=0.5,
+                        shininess=30.0, reference_sphere=True, elevation=(30.0, 65.0))
+    gt, m = cap.gt("cam", "normals"), cap.gt("cam", "mask")
+    for name, over in (("example_based", {}), ("photometric_stereo", {"weighting": "shadow"}),
+                       ("photometric_stereo", {"weighting": "none"}),
+                       ("photometric_stereo", {"weighting": "robust"})):
+        meth = registry.get(name)
+        p = meth.resolve({"integration": "none", **over})
+        meth.run(cap, p)
+        t, r = _best(lambda: meth.run(cap, p), 2)
+        e = angular_error(r.normals, gt, m)
+        _row(f"scanlab {name} {over or ''}", t, f"mean error {np.nanmean(e):.2f} deg, "
+             f"median {np.nanmedian(e):.2f}")
+
+
+def bench_helmholtz():
+    from scanlab.core import registry
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.lambertian import angular_error
+
+    print("Helmholtz: textured glossy bumpy sphere, 6 cameras, 7 reciprocal pairs, 128 depths")
+    cap = S.helmholtz_scene(128, 3)
+    meth = registry.get("helmholtz")
+    p = meth.resolve({})
+    meth.run(cap, p)
+    t, r = _best(lambda: meth.run(cap, p), 1)
+    cam = cap.camera()
+    gd, gn, m = cap.gt(cam.name, "depth"), cap.gt(cam.name, "normals"), cap.gt(cam.name, "mask")
+    pts = cam.backproject(gd)
+    vis = np.full(m.shape, np.inf)
+    for c in cap.cameras:
+        v = c.center - pts
+        v /= np.linalg.norm(v, axis=-1, keepdims=True)
+        vis = np.minimum(vis, np.sum(v * gn, axis=-1))
+    near, far = r.extras["depth_range"]
+    en = angular_error(r.normals, gn, m)
+    ed = np.abs(r.depth - gd) / (far - near)
+    for label, sel in (("all object pixels", m), ("seen by all (n.v > 0.2)", m & (vis > 0.2))):
+        _row(f"scanlab helmholtz, {label}", t,
+             f"normal mean {np.nanmean(en[sel]):.2f} median {np.nanmedian(en[sel]):.2f} deg; "
+             f"depth mean {100 * np.nanmean(ed[sel]):.3f} median {100 * np.nanmedian(ed[sel]):.3f} "
+             f"% of range ({int(sel.sum())} px)")
+
+
+def main():
+    import numba
+    print(f"numba threads: {numba.get_num_threads()}")
+    bench_lambertian()
+    bench_integrate()
+    bench_calibration()
+    bench_example_based()
+    bench_helmholtz()
+
+
+if __name__ == "__main__":
+    main()

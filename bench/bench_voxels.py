@@ -1,0 +1,89 @@
+"""Volumetric methods: speed against the issue's targets, side by side with plain numpy.
+
+Run: ``NUMBA_CACHE_DIR=.cache/numba .venv/bin/python bench/bench_voxels.py``. Prints one
+line per case (best of 3 after a warm-up that compiles the kernels).
+"""
+
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+import numpy as np  # noqa: E402
+
+from scanlab.core.multiview.coloring import color_voxels  # noqa: E402
+from scanlab.core.multiview.grid import grid_from_bounds  # noqa: E402
+from scanlab.core.multiview.silhouette import carve_silhouettes  # noqa: E402
+from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noqa: E402
+from scanlab.core.multiview.views import load_views  # noqa: E402
+
+
+def _best(fn, repeat=3):
+    fn()
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def numpy_hull(views, origin, vs, dims):
+    """Reference: centre-in-every-silhouette test, vectorised per view with numpy."""
+    ijk = np.indices(dims, dtype=np.float32).reshape(3, -1).T
+    X = (origin + ijk * vs).astype(np.float64)
+    keep = np.ones(len(X), bool)
+    for c in range(views.n):
+        Xc = X @ views.R[c].T + views.t[c]
+        fx, s, cx, fy, cy = views.intr[c]
+        u = np.floor(fx * Xc[:, 0] / Xc[:, 2] + s * Xc[:, 1] / Xc[:, 2] + cx + 0.5).astype(int)
+        v = np.floor(fy * Xc[:, 1] / Xc[:, 2] + cy + 0.5).astype(int)
+        w, h = views.size[c]
+        ok = (u >= 0) & (v >= 0) & (u < w) & (v < h)
+        m = np.zeros(len(X), bool)
+        m[ok] = views.masks[c, v[ok], u[ok]] > 0
+        keep &= m
+    return keep.reshape(dims)
+
+
+def main():
+    scene = SpherePit(pit_radius=0.5)
+    cap = synthetic_capture(scene, rings=((24, 30.0),), width=320, height=240)
+    views = load_views(cap)
+    print(f"visual hull, 24 views of 320x240 (target: 128^3 < 1 s, 256^3 < 5 s)")
+    for res in (128, 256):
+        origin, vs, dims = grid_from_bounds(*cap.bounds, res, 0.05)
+        for cons in (True, False):
+            t, occ = _best(lambda: carve_silhouettes(views, origin, vs, dims, conservative=cons))
+            print(f"  {res}^3 {'conservative' if cons else 'classic':12s} scanlab {t:7.3f} s "
+                  f"({int(occ.sum())} voxels)")
+        if res == 128:
+            t, ref = _best(lambda: numpy_hull(views, origin, vs, dims), repeat=1)
+            occ = carve_silhouettes(views, origin, vs, dims, conservative=False)
+            print(f"  {res}^3 classic      numpy   {t:7.3f} s (agreement "
+                  f"{np.mean(ref == occ.astype(bool)):.5f})")
+    print("voxel colouring, 21 views of 320x240 above the object (target: 7.6 M voxels < 10 s)")
+    cap = synthetic_capture(scene, rings=((21, 45.0),), width=320, height=240)
+    views = load_views(cap)
+    origin, vs, dims = grid_from_bounds(*cap.bounds, 197, 0.05)
+    n = int(np.prod(dims))
+    for sil in (True, False):
+        def run():
+            cand = carve_silhouettes(views, origin, vs, dims, conservative=False) if sil else None
+            return color_voxels(views, origin, vs, dims, cand, 0.08, 2, sil)
+        t, (occ, _, info) = _best(run, repeat=1)
+        print(f"  {dims} = {n / 1e6:.2f} M voxels, silhouettes {'on ' if sil else 'off'}: "
+              f"{t:7.3f} s, {info['tested']} photo-tested, {int(occ.sum())} coloured")
+    print("space carving, 24 views of 160x120 on two rings")
+    from scanlab.core import registry
+    cap = synthetic_capture(SpherePit(), rings=((12, 40.0), (12, -25.0)))
+    m = registry.get("space_carving")
+    for res in (64, 96, 128):
+        t, g = _best(lambda: m.run(cap, m.resolve({"resolution": res, "threshold": 0.1})),
+                     repeat=1)
+        print(f"  {res}^3: {t:7.3f} s, {g.extras['passes']} passes, carved {g.extras['carved']}")
+
+
+if __name__ == "__main__":
+    main()

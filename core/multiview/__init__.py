@@ -1,0 +1,81 @@
+"""Volumetric multi-view methods (model-centric): silhouettes, voxel colouring, space carving.
+
+Importing this package registers ``visual_hull``, ``voxel_coloring`` and ``space_carving``.
+Each returns a :class:`core.results.VoxelGrid` (occupancy, origin, voxel size, colours on the
+surface voxels); with ``mesh=true`` its ``extras["mesh"]`` holds the coloured marching-cubes
+:class:`core.results.Mesh` as well.
+"""
+
+from ..registry import Method, Param, register
+from .carving import carve_space, space_carving
+from .coloring import color_voxels, voxel_coloring
+from .grid import grid_from_bounds
+from .mesh import grid_mesh
+from .silhouette import carve_silhouettes, visual_hull
+from .views import SILHOUETTE_SOURCES, load_views
+from .visibility import colored_grid, surface_colors
+
+RIGS = ("turntable", "ring")
+
+_GRID = (
+    Param("resolution", int, 128, "voxels along the longest side of the object's bounds "
+          "(memory grows with its cube)", min=8, max=1024),
+    Param("margin", float, 0.05, "space added around the object bounds on each side, as a "
+          "fraction of their longest side", min=0.0, max=1.0),
+    Param("silhouette", str, "auto", "where the silhouettes come from: the capture's object "
+          "masks, a mask image per frame, or a threshold against a plain background",
+          choices=SILHOUETTE_SOURCES),
+    Param("background_threshold", float, 0.1, "with silhouette=background: smallest colour "
+          "difference to the background (median of the image border) that counts as object",
+          min=0.0, max=10.0),
+    Param("mesh", bool, False, "also build a coloured marching-cubes mesh (extras['mesh'])"),
+)
+
+_PHOTO = (
+    Param("threshold", float, 0.06, "photo-consistency: largest standard deviation over the "
+          "cameras of a voxel's colour (linear radiance) for it to stay", min=0.0, max=10.0),
+    Param("min_views", int, 2, "cameras that must see a voxel before its colours are judged",
+          min=1, max=1000),
+    Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
+          "silhouette (and ignore background pixels)"),
+)
+
+register(Method(
+    name="visual_hull", family="multiview", rigs=RIGS, result="voxels", label="Visual hull",
+    summary="silhouette carving: the voxels whose projection lies inside every silhouette "
+            "(coarse-to-fine blocks); concavities stay filled",
+    params=_GRID + (
+        Param("conservative", bool, True, "keep voxels whose projected cube touches every "
+              "silhouette (contains the object); off: the voxel centre must project inside"),
+        Param("dilate", float, 0.0, "grow every silhouette test by this many pixels "
+              "(tolerance to calibration and mask errors)", min=0.0, max=64.0),
+        Param("colors", bool, True, "colour the surface voxels from the cameras that see them"),
+    ),
+    run=visual_hull))
+
+register(Method(
+    name="voxel_coloring", family="multiview", rigs=RIGS, result="voxels",
+    label="Voxel coloring",
+    summary="Seitz-Dyer voxel colouring: one near-to-far sweep in layers of distance from the "
+            "cameras' convex hull, occlusion bitmaps, colour-variance test; cameras must all "
+            "lie on one side of the object (e.g. a ring above it)",
+    params=_GRID + _PHOTO,
+    run=voxel_coloring))
+
+register(Method(
+    name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
+    summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
+            "directions from the visual hull: the photo hull; cameras anywhere",
+    params=_GRID + _PHOTO + (
+        Param("max_passes", int, 10, "passes of six sweeps at most (stops earlier when a pass "
+              "carves nothing)", min=1, max=100),
+        Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "
+              "this far behind it, seen from the grid centre (degrees)", min=0.0, max=60.0),
+        Param("dilate", float, 0.0, "grow the silhouette tests of the starting visual hull by "
+              "this many pixels", min=0.0, max=64.0),
+    ),
+    run=space_carving))
+
+__all__ = ["visual_hull", "voxel_coloring", "space_carving", "carve_silhouettes",
+           "color_voxels", "carve_space", "grid_mesh", "grid_from_bounds", "load_views",
+           "colored_grid", "surface_colors"]

@@ -1,0 +1,128 @@
+"""Photo-consistency of one voxel against the unoccluded pixels of its footprints.
+
+Shared by voxel colouring and space carving. A voxel's footprint in a camera is the set of
+pixels whose centres fall in the face-on square of the voxel's size around its projected
+centre (at least the nearest pixel); once the voxel is kept, the pixels whose centres fall in
+the box bounding the projection of its enclosing ball are set in the camera's occlusion map
+(one bit per pixel), so that a closed shell of kept voxels leaves no gap.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+from ._project import cam_point, centre_span, face_width, get_bit, half_widths, set_bit, to_pixel
+
+#: Radius of the ball whose projected bounding box is marked, in voxel edge lengths
+#: (sqrt(3) / 2: the ball around the voxel cube, so a closed shell of kept voxels leaves no
+#: gap through which a voxel behind it would be seen).
+MARK = 0.8660254037844386
+
+
+@numba.njit(cache=True, nogil=True)
+def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil):
+    """Statistics of the unoccluded footprint pixels of the voxel centred at (X, Y, Z).
+
+    Parameters
+    ----------
+    active : (n,) uint8
+        Cameras to consult.
+    use_sil : bool
+        A voxel whose centre projects outside the silhouette of an active camera that has it
+        in view is rejected outright; footprint pixels outside the silhouettes are skipped.
+
+    Returns
+    -------
+    n_views : int
+        Active cameras with at least one unoccluded footprint pixel (-1: rejected by a
+        silhouette).
+    std : float
+        Standard deviation over the cameras of the voxel's colour in each (the mean of its
+        unoccluded footprint pixels), as the root of the mean over channels of the variance.
+    r, g, b : float
+        Mean of those per-camera colours.
+    """
+    n = R.shape[0]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    q0 = 0.0
+    q1 = 0.0
+    q2 = 0.0
+    nviews = 0
+    for c in range(n):
+        if active[c] == 0:
+            continue
+        x, y, z = cam_point(R, t, c, X, Y, Z)
+        if ortho[c] == 0 and z <= 0.5 * vs:
+            continue
+        u, v = to_pixel(intr, ortho, c, x, y, z)
+        w = size[c, 0]
+        h = size[c, 1]
+        pu = int(math.floor(u + 0.5))
+        pv = int(math.floor(v + 0.5))
+        if pu < 0 or pv < 0 or pu >= w or pv >= h:
+            continue
+        if use_sil and masks[c, pv, pu] == 0:
+            return -1, 0.0, 0.0, 0.0, 0.0
+        hw = face_width(intr, ortho, c, z, 0.5 * vs)
+        a0, a1 = centre_span(u, hw, w)
+        b0, b1 = centre_span(v, hw * intr[c, 3] / intr[c, 0], h)
+        cnt = 0
+        hidden = 0
+        r = 0.0
+        g = 0.0
+        b = 0.0
+        for py in range(b0, b1 + 1):
+            for px in range(a0, a1 + 1):
+                if use_sil and masks[c, py, px] == 0:
+                    continue
+                if get_bit(bits, c, py, px):
+                    hidden += 1
+                    continue
+                r += images[c, py, px, 0]
+                g += images[c, py, px, 1]
+                b += images[c, py, px, 2]
+                cnt += 1
+        if cnt == 0 or cnt < hidden:
+            continue  # hidden, or seen only at the edge of an occluder: no reliable colour
+        r /= cnt
+        g /= cnt
+        b /= cnt
+        s0 += r
+        s1 += g
+        s2 += b
+        q0 += r * r
+        q1 += g * g
+        q2 += b * b
+        nviews += 1
+    if nviews == 0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    m0 = s0 / nviews
+    m1 = s1 / nviews
+    m2 = s2 / nviews
+    var = (max(q0 / nviews - m0 * m0, 0.0) + max(q1 / nviews - m1 * m1, 0.0)
+           + max(q2 / nviews - m2 * m2, 0.0)) / 3.0
+    return nviews, math.sqrt(var), m0, m1, m2
+
+
+@numba.njit(cache=True, nogil=True)
+def mark(c, X, Y, Z, vs, R, t, intr, ortho, size, bits):
+    """Set the occlusion bits of the voxel centred at (X, Y, Z) in camera ``c``."""
+    x, y, z = cam_point(R, t, c, X, Y, Z)
+    if ortho[c] == 0 and z <= 0.5 * vs:
+        return
+    u, v = to_pixel(intr, ortho, c, x, y, z)
+    w = size[c, 0]
+    h = size[c, 1]
+    hu, hv = half_widths(intr, ortho, c, x, y, z, MARK * vs)
+    if hu < 0.0:
+        return
+    if u + hu < -0.5 or v + hv < -0.5 or u - hu > w - 0.5 or v - hv > h - 0.5:
+        return
+    a0, a1 = centre_span(u, hu, w)
+    b0, b1 = centre_span(v, hv, h)
+    for py in range(b0, b1 + 1):
+        for px in range(a0, a1 + 1):
+            set_bit(bits, c, py, px)

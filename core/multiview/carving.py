@@ -1,0 +1,216 @@
+"""Space carving (Kutulakos and Seitz, 2000) by multi-pass plane sweep: the photo hull.
+
+Starting from the (conservative) visual hull, a plane sweeps the grid along each of the six
+principal directions (+x, -x, +y, -y, +z, -z). At each plane only the cameras that lie behind
+it (already swept; at least one voxel before the plane along the sweep) are consulted, so the
+voxels already passed are exactly the ones that may occlude the current plane from them: the
+footprints of the surface voxels that survive a plane are marked in those cameras' occlusion
+maps (one bit per pixel, cleared at the start of each sweep). A surface voxel of the plane
+(occupied, with an empty 6-neighbour) seen by at least ``min_views`` of the active cameras
+whose colours there differ by more than ``threshold`` (standard deviation over cameras) is
+carved. Sweeps repeat until a whole pass carves nothing (or ``max_passes``); what remains is
+the photo hull, contained in the visual hull it started from.
+"""
+
+import numba
+import numpy as np
+from numba import prange
+
+from ..progress import check_cancelled, report
+from ._photo import consistency, mark
+from ._project import bit_planes
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def _index(axis, k, p, q):
+    k = np.int64(k)
+    p = np.int64(p)
+    q = np.int64(q)
+    if axis == 0:
+        return k, p, q
+    if axis == 1:
+        return p, k, q
+    return p, q, k
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def _is_surface(occ, i, j, l):
+    nx, ny, nz = occ.shape
+    if i == 0 or j == 0 or l == 0 or i == nx - 1 or j == ny - 1 or l == nz - 1:
+        return True
+    return (occ[i - 1, j, l] == 0 or occ[i + 1, j, l] == 0 or occ[i, j - 1, l] == 0
+            or occ[i, j + 1, l] == 0 or occ[i, j, l - 1] == 0 or occ[i, j, l + 1] == 0)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images, masks, bits,
+           use_sil, threshold, min_views, lead):
+    dims = occ.shape
+    nk = dims[axis]
+    n1 = dims[1] if axis == 0 else dims[0]
+    n2 = dims[1] if axis == 2 else dims[2]
+    n = R.shape[0]
+    active = np.zeros(n, np.uint8)
+    markable = np.zeros(n, np.uint8)
+    flag = np.zeros((n1, n2), np.uint8)
+    carved = 0
+    for step in range(nk):
+        k = step if sign > 0 else nk - 1 - step
+        plane = origin[axis] + k * vs
+        nact = 0
+        for c in range(n):
+            behind = (plane - centers[c, axis]) * sign
+            markable[c] = 1 if behind > 0.0 else 0
+            if behind > max(vs, lead[c]):
+                active[c] = 1
+                nact += 1
+            else:
+                active[c] = 0
+        # 1. evaluate the plane's surface voxels (0 keep, 1 carve, 2 not a surface voxel)
+        for p in prange(n1):
+            for q in range(n2):
+                i, j, l = _index(axis, k, p, q)
+                flag[p, q] = 2
+                if occ[i, j, l] == 0 or not _is_surface(occ, i, j, l):
+                    continue
+                flag[p, q] = 0
+                if nact < min_views:
+                    continue
+                nv, sd, r, g, b = consistency(origin[0] + i * vs, origin[1] + j * vs,
+                                              origin[2] + l * vs, vs, active, R, t, intr, ortho,
+                                              size, images, masks, bits, use_sil)
+                if nv < 0 or (nv >= min_views and sd > threshold):
+                    flag[p, q] = 1
+        for p in range(n1):
+            for q in range(n2):
+                if flag[p, q] == 1:
+                    i, j, l = _index(axis, k, p, q)
+                    occ[i, j, l] = 0
+                    carved += 1
+        # 2. the surface voxels left in the plane occlude what lies beyond them
+        for c in prange(n):
+            if markable[c] == 0:
+                continue
+            for p in range(n1):
+                for q in range(n2):
+                    i, j, l = _index(axis, k, p, q)
+                    # survivors, and voxels the carving of this plane has just exposed
+                    if flag[p, q] == 0 or (flag[p, q] == 2 and occ[i, j, l] == 1
+                                           and _is_surface(occ, i, j, l)):
+                        mark(c, origin[0] + i * vs, origin[1] + j * vs, origin[2] + l * vs, vs,
+                             R, t, intr, ortho, size, bits)
+    return carved
+
+
+def carve_space(views, occ, origin, voxel_size, threshold=0.06, min_views=2,
+                use_silhouettes=True, max_passes=10, min_angle_deg=10.0, progress=None,
+                cancelled=None):
+    """Carve a voxel grid down to its photo hull, in place.
+
+    Parameters
+    ----------
+    views : Views
+        Cameras, images, silhouettes.
+    occ : (X, Y, Z) uint8
+        Start volume (the visual hull); carved in place.
+    origin : (3,) float
+        Centre of voxel (0, 0, 0) (metres).
+    voxel_size : float
+    threshold : float
+        Largest colour standard deviation over the cameras of a kept voxel (linear radiance).
+    min_views : int
+        A surface voxel is judged only when at least this many active cameras see it.
+    use_silhouettes : bool
+        Also carve voxels that project outside a silhouette of an active camera.
+    max_passes : int
+        Passes of six sweeps at most.
+    min_angle_deg : float
+        A camera judges a plane only once it lies this far behind it, as an angle seen from
+        the grid centre (degrees); cameras nearly in the plane would look along it, through
+        voxels of the same plane that are not yet marked. Every camera behind the plane still
+        receives the plane's occlusion marks.
+
+    Returns
+    -------
+    dict
+        ``passes`` run, ``carved`` per pass (list of int).
+    """
+    origin = np.asarray(origin, np.float64)
+    h, w = views.masks.shape[1:]
+    R, t, intr, ortho, size = views.cams()
+    centre = origin + 0.5 * (np.asarray(occ.shape) - 1) * float(voxel_size)
+    lead = np.sin(np.radians(float(min_angle_deg))) * np.linalg.norm(views.centers - centre,
+                                                                      axis=1)
+    carved = []
+    sweeps = [(a, s) for a in range(3) for s in (1, -1)]
+    for p in range(int(max_passes)):
+        total = 0
+        for si, (axis, sign) in enumerate(sweeps):
+            check_cancelled(cancelled)
+            report(progress, (p + si / 6.0) / max_passes,
+                   f"space carving: pass {p + 1}, sweep {'+-'[sign < 0]}{'xyz'[axis]}")
+            bits = bit_planes(views.n, h, w)
+            total += _sweep(occ, axis, sign, origin, float(voxel_size), views.centers, R, t,
+                            intr, ortho, size, views.images, views.masks, bits,
+                            bool(use_silhouettes), float(threshold), int(min_views), lead)
+        carved.append(int(total))
+        if total == 0:
+            break
+    report(progress, 1.0, "space carving: done")
+    return {"passes": len(carved), "carved": carved}
+
+
+def space_carving(capture, params, progress=None, cancelled=None):
+    """Registered method ``space_carving``: the photo hull of a capture.
+
+    Parameters
+    ----------
+    capture : core.capture.Capture
+        Views from all around (any layout), object bounds, images, silhouettes.
+    params : dict
+        ``resolution``, ``margin``, ``threshold``, ``min_views``, ``max_passes``,
+        ``use_silhouettes``, ``silhouette``, ``background_threshold``, ``dilate``, ``mesh``.
+
+    Returns
+    -------
+    VoxelGrid
+        Occupancy: the photo hull (solid); colours on its surface voxels (mean over the
+        cameras that see each); ``extras``: ``visual_hull`` (voxels at the start),
+        ``passes``, ``carved`` (per pass), ``surface``, ``mesh`` when asked.
+    """
+    from ..errors import InputError
+    from ..progress import subrange
+    from ..results import VoxelGrid
+    from .grid import capture_grid
+    from .silhouette import carve_silhouettes
+    from .views import load_views
+    from .visibility import colored_grid
+
+    name = "space_carving"
+    origin, vs, dims = capture_grid(capture, params["resolution"], params["margin"], 14, name)
+    views = load_views(capture, params["silhouette"], params["background_threshold"],
+                       need_images=True, method=name)
+    occ = carve_silhouettes(views, origin, vs, dims, conservative=True,
+                            dilate=params.get("dilate", 0.0), cancelled=cancelled)
+    n_hull = int(occ.sum())
+    if n_hull == 0:
+        raise InputError(f"{name}: the visual hull is empty: no voxel projects inside every "
+                         "silhouette; check the calibration, the bounds and the masks")
+    report(progress, 0.05, f"{name}: visual hull of {n_hull} voxels")
+    info = carve_space(views, occ, origin, vs, params["threshold"], params["min_views"],
+                       params["use_silhouettes"], params["max_passes"],
+                       params.get("min_angle_deg", 10.0),
+                       progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
+    occ = occ.view(bool)
+    if not occ.any():
+        raise InputError(f"{name}: every voxel was carved; raise threshold (now "
+                         f"{params['threshold']})")
+    dense, surf, _ = colored_grid(occ, origin, vs, views)
+    extras = {"method": name, "views": views.n, "visual_hull": n_hull,
+              "passes": info["passes"], "carved": info["carved"], "surface": surf}
+    grid = VoxelGrid(occ, origin, vs, dense, extras=extras)
+    if params.get("mesh"):
+        from .mesh import grid_mesh
+        extras["mesh"] = grid_mesh(grid)
+    report(progress, 1.0, f"{name}: {int(occ.sum())} voxels after {info['passes']} passes")
+    return grid

@@ -1,0 +1,341 @@
+"""The registered structure-from-motion methods: ``factorization`` and ``bundle_adjustment``.
+
+Both read the frames of an ``orbit`` capture in order (one camera per frame), track features,
+reconstruct, and return a :class:`core.results.CameraSet`. The capture's cameras hold the TRUE
+poses: the methods read only their intrinsics (and only when the rig says
+``known_intrinsics``), and use the poses for the final evaluation alone: the similarity that
+best maps the recovered cameras onto the true ones. The returned cameras and points are in the
+world frame through that similarity; ``extras["similarity"]`` records it.
+"""
+
+import numpy as np
+
+from ..camera import Camera, intrinsics
+from ..errors import InputError
+from ..progress import check_cancelled, report, subrange
+from ..results import CameraSet, PointCloud
+from .bundle import bundle_adjust, reprojection_errors
+from .colmap import write_colmap_model
+from .factorization import affine_factorization, affine_to_metric, necker_reverse
+from .geometry import pose_errors, similarity_to_truth, transform_cameras
+from .incremental import incremental_reconstruction
+from .tracking import filter_tracks, track_features
+
+
+# --------------------------------------------------------------------------------------------
+# reading the capture
+# --------------------------------------------------------------------------------------------
+
+def _sequence(capture):
+    """Images (gray) and the capture cameras of the frames, in frame order."""
+    if len(capture.frames) < 3:
+        raise InputError(f"structure from motion needs at least 3 frames, the capture has "
+                         f"{len(capture.frames)}")
+    cams = [capture.camera(fr["camera"]) for fr in capture.frames]
+    names = [c.name for c in cams]
+    if len(set(names)) != len(names):
+        raise InputError("structure from motion needs one camera per frame; this capture "
+                         "reuses cameras across frames")
+    return cams
+
+
+def _camera_model(capture, cams):
+    ortho = bool(capture.rig_params.get("orthographic", cams[0].model == "orthographic"))
+    known = bool(capture.rig_params.get("known_intrinsics", True))
+    return ortho, known
+
+
+def _initial_K(cam, known, focal_guess):
+    if known:
+        return cam.K.copy()
+    f = focal_guess if focal_guess > 0 else 1.2 * max(cam.width, cam.height)
+    return intrinsics(cam.width, cam.height, f)
+
+
+def _track(capture, params, progress, cancelled):
+    images = [capture.image(i, gray=True) for i in range(len(capture.frames))]
+    tr = track_features(images, max_corners=params["max_corners"], quality=params["quality"],
+                        fb_max_px=params["fb_max_px"], progress=progress, cancelled=cancelled)
+    tr = filter_tracks(tr, params["min_track_length"])
+    if tr.uv.shape[1] < 8:
+        raise InputError(f"only {tr.uv.shape[1]} tracks last {params['min_track_length']} "
+                         "frames or more; the images need more texture or smaller motion")
+    return tr
+
+
+# --------------------------------------------------------------------------------------------
+# reconstruction cores (arrays in, arrays out)
+# --------------------------------------------------------------------------------------------
+
+def factorization_cameras(uv, K, orthographic, known_scale=None):
+    """Cameras and points from :func:`affine_factorization` and the metric upgrade.
+
+    Parameters
+    ----------
+    uv : (F, N, 2) track matrix (pixels, NaN missing)
+    K : (3, 3) intrinsics: principal point (and focal length for perspective cameras)
+    orthographic : bool
+        Return orthographic cameras (K[0, 0] = estimated pixels per unit); otherwise
+        perspective cameras whose depth follows from the scale: ``t_z = f / s``.
+    known_scale : float, optional
+        Known pixels per metre of orthographic cameras (fixes the units of the shape).
+
+    Returns
+    -------
+    candidates : list of (Rs (F, 3, 3), ts (F, 3), X (N, 3), scales (F,))
+        The solution and its Necker reversal (the images cannot tell them apart under an
+        affine camera; perspective effects or a bundle adjustment can).
+    placed : (F,) bool
+    rms : float
+        Affine residual RMS per coordinate (pixels).
+    """
+    rec = affine_factorization(uv)
+    Rs, s, a, S = affine_to_metric(rec, scale=known_scale if orthographic else None)
+    placed = np.isfinite(s)
+    out = []
+    for R_, S_ in ((Rs, S), necker_reverse(Rs, S)):
+        ts = np.full((len(R_), 3), np.nan)
+        ts[:, :2] = (a - K[:2, 2]) / s[:, None]
+        if orthographic:
+            ext = np.nanmax(np.linalg.norm(S_, axis=1)) if np.isfinite(S_).any() else 1.0
+            ts[:, 2] = 2.0 * ext
+        else:
+            ts[:, 2] = K[0, 0] / s
+        out.append((R_, ts, S_, s))
+    return out, placed, rec.rms
+
+
+def _perspective_rms(Rs, ts, X, uv, K, placed):
+    ok = np.isfinite(X[:, 0])
+    vis = np.all(np.isfinite(uv), axis=2) & placed[:, None] & ok[None]
+    pt, ci = np.nonzero(vis.T)
+    if len(pt) == 0:
+        return np.inf
+    e = reprojection_errors(Rs, np.nan_to_num(ts), np.nan_to_num(X), ci, pt, uv[ci, pt], K)
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def _observations(uv, placed, X):
+    ok = np.isfinite(X[:, 0])
+    vis = np.all(np.isfinite(uv), axis=2) & placed[:, None] & ok[None]
+    keep = vis.sum(0) >= 2
+    vis &= keep[None]
+    pt, ci = np.nonzero(vis.T)
+    return ci, pt, uv[ci, pt], keep
+
+
+def refine(Rs, ts, X, uv, K, placed, refine_focal, refine_distortion, huber_px, max_iterations,
+           progress=None, cancelled=None):
+    """Full bundle adjustment of placed frames and triangulated tracks, with one round of
+    outlier removal (observations off by more than ``max(3 px, 4 huber_px)``).
+
+    Returns
+    -------
+    res : BundleResult over the placed cameras and the kept points
+    cams : (C,) indices of the placed frames
+    pts : (P,) indices of the kept tracks
+    obs : (cam_idx, pt_idx, uv) of the final adjustment (indices into ``cams`` / ``pts``)
+    """
+    cams = np.nonzero(placed)[0]
+    res = None
+    for rnd in range(2):
+        ci, pt, ob, keep = _observations(uv[cams], np.ones(len(cams), bool), X)
+        pts = np.nonzero(keep)[0]
+        remap = -np.ones(len(X), dtype=np.int64)
+        remap[pts] = np.arange(len(pts))
+        res = bundle_adjust(Rs[cams], ts[cams], X[pts], ci, remap[pt], ob, K,
+                            refine_focal=refine_focal, refine_distortion=refine_distortion,
+                            huber_px=huber_px, max_iterations=max_iterations,
+                            fixed_cameras=(0,), progress=subrange(progress, rnd / 2,
+                                                                  (rnd + 1) / 2),
+                            cancelled=cancelled)
+        Rs, ts = Rs.copy(), ts.copy()
+        Rs[cams], ts[cams], X = res.Rs, res.ts, X.copy()
+        X[pts] = res.points
+        K = res.K[0]
+        err = np.linalg.norm(res.residuals, axis=1)
+        bad = err > max(3.0, 4.0 * huber_px)
+        if rnd == 1 or not bad.any():
+            return res, cams, pts, (ci, remap[pt], ob)
+        uv = uv.copy()
+        uv[cams[ci[bad]], pt[bad]] = np.nan
+    return res, cams, pts, (ci, remap[pt], ob)
+
+
+# --------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------
+
+def _result(capture, cams_true, Rs, ts, X, Ks, dist, orthographic, obs, point_err, extras,
+            necker=None):
+    """Align to the truth, build the CameraSet and its COLMAP writer.
+
+    ``Rs, ts, Ks, dist`` are per placed camera (``cams_true`` the matching capture cameras),
+    X the kept points, ``obs`` = (cam_idx, pt_idx, uv) into them. ``necker`` is the
+    reflected twin (Rs, ts, X) of an orthographic solution."""
+    R_true = np.array([c.R for c in cams_true])
+    t_true = np.array([c.t for c in cams_true])
+    align = bool(capture.meta.get("true_poses", True))
+    scale = 1.0
+    if orthographic:
+        scale = float(np.mean([c.K[0, 0] for c in cams_true]) / np.mean(Ks[:, 0, 0]))
+    chosen = "as recovered"
+    if align:
+        sim = similarity_to_truth(Rs, ts, R_true, t_true, orthographic, scale)
+        if necker is not None:
+            rot_a = pose_errors(Rs, ts, R_true, t_true, sim, orthographic)[0].mean()
+            sim_b = similarity_to_truth(necker[0], necker[1], R_true, t_true, True, scale)
+            rot_b = pose_errors(necker[0], necker[1], R_true, t_true, sim_b, True)[0].mean()
+            if rot_b < rot_a:
+                Rs, ts, X, sim = necker[0], necker[1], necker[2], sim_b
+                chosen = "necker reversed"
+        rot, cerr = pose_errors(Rs, ts, R_true, t_true, sim, orthographic)
+    else:
+        sim = {"scale": 1.0, "rotation": np.eye(3), "translation": np.zeros(3),
+               "matrix": np.eye(4)}
+        rot = cerr = None
+    s, G, T = sim["scale"], sim["rotation"], sim["translation"]
+    Rw, tw = transform_cameras(Rs, ts, s, G, T)
+    Xw = s * X @ G.T + T
+    cameras = []
+    for i, ct in enumerate(cams_true):  # loop over cameras
+        K = Ks[i].copy()
+        if orthographic:
+            K[:2, :2] = K[:2, :2] / s    # pixels per metre of the aligned world
+        cameras.append(Camera(ct.name, ct.width, ct.height, K, Rw[i], tw[i],
+                              "orthographic" if orthographic else "perspective",
+                              {"k1": float(dist[i, 0]), "k2": float(dist[i, 1])}
+                              if np.any(dist[i] != 0) else {}))
+    centres_true = -np.einsum("fji,fj->fi", R_true, t_true)
+    diameter = float(np.max(np.linalg.norm(centres_true[:, None] - centres_true[None], axis=2)))
+    metrics = dict(extras.pop("metrics", {}))
+    if rot is not None:
+        metrics.update({"rotation_error_deg_max": float(rot.max()),
+                        "rotation_error_deg_mean": float(rot.mean()),
+                        "center_error_max_frac_diameter": float(cerr.max() / diameter),
+                        "center_error_mean_frac_diameter": float(cerr.mean() / diameter),
+                        "orbit_diameter_m": diameter, "solution": chosen})
+    ci, pi, ob = obs
+    sim_json = {"scale": float(s), "rotation": G.tolist(), "translation": T.tolist(),
+                "matrix": sim["matrix"].tolist(),
+                "maps": "world = scale * rotation @ reconstructed + translation"}
+
+    def write_model(folder):
+        """Write the COLMAP text model (aligned to the world) into ``folder``."""
+        return write_colmap_model(folder, cameras, Xw, ci, pi, ob, dist=dist, errors=point_err)
+
+    cloud = PointCloud(Xw, attributes={"reprojection_error": point_err.astype(np.float32)})
+    return CameraSet(cameras, cloud, extras={"similarity": sim_json, "write_model": write_model,
+                                             "metrics": metrics, **extras})
+
+
+def _mean_by(idx, values, n):
+    s = np.bincount(idx, weights=values, minlength=n)
+    c = np.bincount(idx, minlength=n)
+    return s / np.maximum(c, 1)
+
+
+def _track_extras(tr):
+    st = tr.stats
+    return {"tracks": tr.uv, "track_stats": {
+        "tracks": int(st["tracks"]), "mean_length": st["mean_length"],
+        "median_length": st["median_length"], "lengths": st["lengths"].tolist(),
+        "alive": st["alive"].tolist(), "born": st["born"].tolist(),
+        "died": st["died"].tolist()}}
+
+
+# --------------------------------------------------------------------------------------------
+# run functions
+# --------------------------------------------------------------------------------------------
+
+def run_factorization(capture, params, progress=None, cancelled=None):
+    """Track, factorize (Tomasi-Kanade with metric constraints), align to the truth."""
+    cams = _sequence(capture)
+    ortho, known = _camera_model(capture, cams)
+    tr = _track(capture, params, subrange(progress, 0.0, 0.7), cancelled)
+    check_cancelled(cancelled)
+    K = _initial_K(cams[0], known, params["focal_px"])
+    cands, placed, arms = factorization_cameras(tr.uv, K, ortho,
+                                                known_scale=K[0, 0] if known else None)
+    report(progress, 0.9, "factorization done")
+    if not ortho:   # the twin that perspective foreshortening prefers
+        errs = [_perspective_rms(c[0], c[1], c[2], tr.uv, K, placed) for c in cands]
+        cands = [cands[int(np.argmin(errs))]]
+    Rs, ts, X, s = cands[0]
+    ok = np.isfinite(X[:, 0])
+    idx = np.nonzero(placed)[0]
+    uvp = tr.uv[idx][:, ok]
+    ci, pi, ob, _ = _observations(uvp, np.ones(len(idx), bool), X[ok])
+    Ks = np.repeat(K[None], len(idx), axis=0)
+    if ortho:
+        Ks[:, 0, 0] = Ks[:, 1, 1] = s[idx]
+        pred = np.einsum("fki,ni->fnk", Rs[idx][:, :2], X[ok]) + ts[idx][:, None, :2]
+        pred = pred * s[idx][:, None, None] + K[:2, 2]
+        e = np.linalg.norm(pred[ci, pi] - ob, axis=1)
+    else:
+        e = reprojection_errors(Rs[idx], ts[idx], X[ok], ci, pi, ob, K)
+    perr = _mean_by(pi, e, int(ok.sum()))
+    extras = {"metrics": {"reprojection_rms_px": float(np.sqrt(np.mean(e ** 2) / 2)),
+                          "affine_rms_px": arms, "frames_placed": int(placed.sum()),
+                          "points": int(ok.sum())}, **_track_extras(tr)}
+    necker = None
+    if ortho:
+        other = necker_reverse(Rs[idx], X[ok])
+        necker = (other[0], ts[idx], other[1])
+    result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], X[ok], Ks,
+                     np.zeros((len(idx), 2)), ortho, (ci, pi, ob), perr, extras, necker)
+    report(progress, 1.0, "done")
+    return result
+
+
+def run_bundle_adjustment(capture, params, progress=None, cancelled=None):
+    """Track, initialize (incremental two-view or factorization), bundle-adjust, align."""
+    cams = _sequence(capture)
+    ortho, known = _camera_model(capture, cams)
+    if ortho:
+        raise InputError("bundle_adjustment models perspective cameras; for the orthographic "
+                         "orbit use the factorization method")
+    tr = _track(capture, params, subrange(progress, 0.0, 0.5), cancelled)
+    K = _initial_K(cams[0], known, params["focal_px"])
+    refine_focal = bool(params["refine_focal"]) or not known
+    if params["init"] == "factorization":
+        cands, placed, _ = factorization_cameras(tr.uv, K, False)
+        best = None
+        for Rs, ts, X, _ in cands:          # keep the twin the perspective adjustment prefers
+            Rs, ts = np.nan_to_num(Rs), np.nan_to_num(ts)
+            try:
+                res, c_, p_, _ = refine(Rs, ts, X, tr.uv, K, placed, refine_focal, False,
+                                        params["huber_px"], 5)
+            except InputError:
+                continue
+            if best is None or res.cost < best[0]:
+                Xf = X.copy()
+                Xf[p_] = res.points
+                Rf, tf = Rs.copy(), ts.copy()
+                Rf[c_], tf[c_] = res.Rs, res.ts
+                best = (res.cost, Rf, tf, Xf, res.K[0])
+        if best is None:
+            raise InputError("the factorization gave no usable start for the adjustment; try "
+                             "init=incremental")
+        _, Rs, ts, X, K = best
+    else:
+        Rs, ts, X, placed = incremental_reconstruction(
+            tr.uv, K, huber_px=params["huber_px"], progress=subrange(progress, 0.5, 0.7),
+            cancelled=cancelled)
+    check_cancelled(cancelled)
+    res, cidx, pidx, obs = refine(Rs, ts, X, tr.uv, K, placed, refine_focal,
+                                  bool(params["refine_distortion"]), params["huber_px"],
+                                  params["max_iterations"], subrange(progress, 0.7, 0.95),
+                                  cancelled)
+    ci, pi, ob = obs
+    e = np.linalg.norm(res.residuals, axis=1)
+    perr = _mean_by(pi, e, len(pidx))
+    extras = {"metrics": {"reprojection_rms_px": res.rms, "cost": res.cost,
+                          "iterations": res.iterations, "frames_placed": int(len(cidx)),
+                          "points": int(len(pidx)), "focal_px": float(res.K[0, 0, 0]),
+                          "k1": float(res.dist[0, 0]), "k2": float(res.dist[0, 1]),
+                          "ba_seconds": res.seconds}, **_track_extras(tr)}
+    result = _result(capture, [cams[i] for i in cidx], res.Rs, res.ts, res.points, res.K,
+                     res.dist, False, obs, perr, extras)
+    report(progress, 1.0, "done")
+    return result

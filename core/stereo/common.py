@@ -1,0 +1,141 @@
+"""Parameters and steps shared by every two-view stereo method.
+
+Every method's ``pair`` goes through :func:`prepare` (checks, colour choice) and
+:func:`finish` (left-right check, occlusion filling, median filter, optional variational
+refinement), so the shared steps behave the same everywhere.
+"""
+
+import numpy as np
+
+from ..registry import Param
+from .checks import check_pair
+
+#: Disparity range and input handling (every method).
+RANGE_PARAMS = (
+    Param("min_disparity", int, -1, "smallest disparity (pixels) for a capture; -1 = from the "
+          "object bounds of the rig", min=-1, max=8192),
+    Param("max_disparity", int, 0, "largest disparity (pixels) for a capture; 0 = from the "
+          "object bounds of the rig", min=0, max=8192),
+    Param("color", bool, True, "match all colour channels (off: luminance only)"),
+    Param("check_rectified", bool, True, "refuse pairs whose features are vertically offset "
+          "(an unrectified pair)"),
+    Param("equalize", str, "histogram", "radiometric normalisation of the right image before "
+          "matching: none, or histogram (map its histogram onto the left one: undoes exposure "
+          "and gain changes)", choices=("none", "histogram")),
+)
+
+#: Post-processing (every method).
+POST_PARAMS = (
+    Param("lr_check", bool, False, "left-right consistency check: drop pixels whose right-view "
+          "disparity disagrees"),
+    Param("lr_tolerance", float, 1.0, "largest left-right disagreement kept (pixels)",
+          min=0.0, max=16.0),
+    Param("fill", str, "background", "fill pixels without an estimate from the scanline: "
+          "none, background (farther neighbour) or nearest", choices=("none", "background",
+                                                                        "nearest")),
+    Param("median", int, 1, "median filter size on the result (1 = off)", min=1, max=15),
+    Param("refine", str, "none", "refinement after matching: none or variational",
+          choices=("none", "variational")),
+    Param("refine_iterations", int, 60, "variational refinement: iterations", min=1, max=2000),
+    Param("refine_smoothness", float, 2.0, "variational refinement: weight of the robust "
+          "smoothness term", min=0.0, max=100.0),
+)
+
+#: Local (window) methods: cost aggregation and winner-take-all.
+WINDOW_PARAMS = (
+    Param("window", int, 9, "matching window size (odd, pixels)", min=1, max=101),
+    Param("aggregation", str, "box", "window weights: box, gaussian (sigma) or shifted (best of "
+          "the windows containing the pixel)", choices=("box", "gaussian", "shifted")),
+    Param("sigma", float, 0.0, "Gaussian window standard deviation (pixels); 0 = window / 4",
+          min=0.0, max=50.0),
+    Param("subpixel", bool, True, "parabola sub-pixel refinement of the winner"),
+    Param("uniqueness", float, 0.0, "drop a winner unless the second best (outside +-1) costs "
+          "this many percent more (0 = keep all)", min=0.0, max=100.0),
+    Param("save_dsi", bool, False, "keep the disparity-space image (H, W, D) in the result"),
+)
+
+
+def prepare(left, right, min_disparity, max_disparity, params):
+    """Checked float32 images (luminance when ``color`` is off) and the integer range."""
+    L, R, dmin, dmax = check_pair(left, right, min_disparity, max_disparity,
+                                  check_rectified=params.get("check_rectified", True))
+    if not params.get("color", True) and L.ndim == 3:
+        from .cost import _gray
+        L, R = _gray(L), _gray(R)
+    if params.get("equalize", "none") == "histogram":
+        R = match_histogram(R, L)
+    return L, R, dmin, dmax
+
+
+def match_histogram(image, reference, bins=4096):
+    """``image`` with each channel mapped monotonically so that its histogram matches the
+    same channel of ``reference`` (float32, same shape as ``image``).
+
+    Cumulative histograms of ``bins`` bins (O(N), no sorting); the mapping is piecewise
+    linear between bin edges.
+    """
+    img = np.asarray(image, np.float32)
+    ref = np.asarray(reference, np.float32)
+    one = img.ndim == 2
+    if one:
+        img, ref = img[:, :, None], ref[:, :, None]
+    out = np.empty_like(img)
+    for c in range(img.shape[2]):
+        a, r = img[:, :, c], ref[:, :, c]
+        cdfs = []
+        edges = []
+        for v in (a, r):
+            lo, hi = float(v.min()), float(v.max())
+            if hi <= lo:
+                hi = lo + 1e-6
+            h, e = np.histogram(v, bins=bins, range=(lo, hi))
+            cdf = np.concatenate([[0.0], np.cumsum(h, dtype=np.float64)]) / v.size
+            cdfs.append(cdf)
+            edges.append(e)
+        q = np.interp(a, edges[0], cdfs[0])
+        # inverse CDF of the reference: strictly increasing support only
+        cr, er = cdfs[1], edges[1]
+        keep = np.concatenate([[True], np.diff(cr) > 0])
+        out[:, :, c] = np.interp(q, cr[keep], er[keep]).astype(np.float32)
+    return np.ascontiguousarray(out[:, :, 0] if one else out)
+
+
+def finish(disp, disp_right, params, left=None, right=None, dmin=0, dmax=0, progress=None,
+           cancelled=None):
+    """Apply the shared post-processing selected in ``params`` to a left disparity.
+
+    Parameters
+    ----------
+    disp : (H, W) float32
+        Left disparity (NaN where none).
+    disp_right : (H, W) float32 or None
+        Right-view disparity for the left-right check (skipped when None).
+    left, right : images, needed by ``refine="variational"``.
+
+    Returns
+    -------
+    (H, W) float32 disparity.
+    """
+    from .postprocess import fill_occlusions, lr_check, median_filter
+    d = np.asarray(disp, np.float32)
+    if params.get("lr_check", False) and disp_right is not None:
+        d = lr_check(d, disp_right, params.get("lr_tolerance", 1.0))
+    fill = params.get("fill", "background")
+    if fill != "none":
+        d = fill_occlusions(d, fill)
+    if params.get("median", 1) > 1:
+        d = median_filter(d, params["median"] | 1)
+    if params.get("refine", "none") == "variational" and left is not None:
+        from .variational import refine_variational
+        d = refine_variational(left, right, d, iterations=params.get("refine_iterations", 60),
+                               smoothness=params.get("refine_smoothness", 2.0),
+                               min_disparity=dmin, max_disparity=dmax, progress=progress,
+                               cancelled=cancelled)
+    return np.ascontiguousarray(d, dtype=np.float32)
+
+
+def defaults(param_list, **overrides):
+    """The default values of ``param_list`` updated by ``overrides`` (a plain dict)."""
+    values = {p.name: p.default for p in param_list}
+    values.update(overrides)
+    return values

@@ -1,0 +1,137 @@
+"""Capture adapter shared by the two-view stereo methods.
+
+``run_capture(capture, params, pair, progress, cancelled)`` reads the "left" and "right"
+cameras and images of a capture of rig ``stereo``, rectifies them when they are not already a
+rectified parallel pair (toe-in or general pose), takes the disparity range from the object
+bounds unless given, runs the method's ``pair`` on the rectified images, converts disparity to
+depth (Z = f b / (d + doffs)) and returns a :class:`core.results.DepthMap` **in the original
+left camera** (where the capture's ground truth lives). When rectification was applied, each
+original left pixel takes the disparity where its ray lands in the rectified left image.
+
+``extras`` of the result: ``rectified`` (bool), ``camera_rectified`` (Camera),
+``disparity_rectified`` (H, W), ``baseline`` (m), ``focal_px``, ``doffs``,
+``min_disparity``, ``max_disparity``, ``depth_resolution`` (H, W: dZ in metres for one pixel
+of disparity error, Z^2 / (b f)), plus whatever the method adds (``cost``, ``dsi``, ``energy``).
+"""
+
+import math
+
+import numpy as np
+
+from ..errors import CaptureError, InputError
+from ..progress import check_cancelled, report, subrange
+from ..results import DepthMap
+from .rectify import depth_resolution, rectify_pair, to_original_left
+
+#: Extra pixels of disparity on each side of the range computed from the object bounds.
+RANGE_MARGIN = 2
+
+
+def stereo_images(capture, color=True):
+    """(left_camera, right_camera, left_image, right_image) of a stereo capture."""
+    try:
+        camL, camR = capture.camera("left"), capture.camera("right")
+    except CaptureError as err:
+        raise CaptureError(f"a stereo capture needs cameras 'left' and 'right': {err}") from None
+    fl, fr = capture.frames_of("left"), capture.frames_of("right")
+    if not fl or not fr:
+        raise CaptureError("a stereo capture needs one frame of camera 'left' and one of "
+                           f"'right' (it has {len(fl)} and {len(fr)})")
+    L = capture.image(fl[0], gray=not color)
+    R = capture.image(fr[0], gray=not color)
+    return camL, camR, L, R
+
+
+def disparity_range(pair, bounds, margin=RANGE_MARGIN):
+    """Inclusive integer disparity range of the object in a rectified pair.
+
+    Parameters
+    ----------
+    pair : RectifiedPair
+    bounds : ((3,), (3,)) or None
+        The object's world bounds; None gives 0 .. width / 4.
+
+    Returns
+    -------
+    (min_disparity, max_disparity) : (int, int)
+    """
+    cam = pair.camera_left
+    W = cam.width
+    if bounds is None:
+        return 0, max(16, W // 4)
+    lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    zc = cam.world_to_camera(corners)[:, 2]
+    fb = pair.focal * pair.baseline
+    zmax = float(zc.max())
+    if zmax <= 0:
+        raise InputError("the object is behind the stereo cameras (its bounds have no point in "
+                         "front of the left camera)")
+    zmin = float(zc.min())
+    dlo = fb / zmax - pair.doffs
+    dhi = fb / zmin - pair.doffs if zmin > 1e-9 else W - 1
+    dmin = int(math.floor(dlo)) - margin
+    dmax = int(math.ceil(dhi)) + margin
+    dmax = min(dmax, W - 1)
+    dmin = max(dmin, -(W - 1), dmax - (W - 1))
+    if dmin > dmax:
+        dmin = dmax
+    return dmin, dmax
+
+
+def run_capture(capture, params, pair, progress=None, cancelled=None, name="stereo"):
+    """Run a two-view method on a stereo capture.
+
+    Parameters
+    ----------
+    capture : core.capture.Capture
+        Rig ``stereo``; cameras ``left`` and ``right`` with one frame each.
+    params : dict
+        Resolved parameters of the method (``min_disparity`` = -1 / ``max_disparity`` = 0
+        mean "from the object bounds"; ``color``).
+    pair : callable
+        ``pair(left, right, min_disparity, max_disparity, params, progress, cancelled)``
+        returning a disparity, or ``(disparity, extras)``.
+
+    Returns
+    -------
+    DepthMap
+        Depth in the original left camera (metres, NaN where none), its disparity, the left
+        image as colours, the ground-truth object mask of ``left`` when the capture has one.
+    """
+    color = params.get("color", True)
+    camL, camR, L, R = stereo_images(capture, color=True)
+    check_cancelled(cancelled)
+    report(progress, 0.0, "rectifying")
+    rp = rectify_pair(camL, camR, L, R)
+    auto_lo, auto_hi = disparity_range(rp, capture.bounds)
+    dmin = params.get("min_disparity", -1)
+    dmax = params.get("max_disparity", 0)
+    dmin = auto_lo if dmin is None or dmin < 0 else int(dmin)
+    dmax = auto_hi if dmax is None or dmax <= 0 else int(dmax)
+    if dmin > dmax:
+        raise InputError(f"min_disparity {dmin} is above max_disparity {dmax}")
+    p = dict(params)
+    # the pair is rectified from its calibration: the feature check is for raw image pairs
+    p["check_rectified"] = False
+    Lm, Rm = rp.left, rp.right
+    if not color and Lm.ndim == 3:
+        from .cost import _gray
+        Lm, Rm = _gray(Lm), _gray(Rm)
+    out = pair(Lm, Rm, dmin, dmax, p, subrange(progress, 0.05, 0.95), cancelled)
+    extras = {}
+    if isinstance(out, tuple):
+        out, extras = out
+        extras = dict(extras)
+    disp_rect = np.asarray(out, np.float32)
+    depth, disp = to_original_left(rp, disp_rect)
+    mask = capture.gt("left", "mask") if capture.has_ground_truth("left", "mask") else None
+    extras.update(rectified=rp.applied, camera_rectified=rp.camera_left,
+                  disparity_rectified=disp_rect, baseline=rp.baseline, focal_px=rp.focal,
+                  doffs=rp.doffs, min_disparity=dmin, max_disparity=dmax,
+                  depth_resolution=depth_resolution(np.nan_to_num(depth, nan=0.0), rp.focal,
+                                                    rp.baseline).astype(np.float32),
+                  method=name)
+    report(progress, 1.0, "done")
+    return DepthMap(depth, camL, disparity=disp, colors=L, mask=mask, extras=extras)

@@ -1,0 +1,376 @@
+"""Iterative closest point alignment (Besl and McKay 1992; Chen and Medioni 1992) and a global
+relaxation over all overlapping pairs (in the spirit of Pulli 1999).
+
+Pairwise ICP: each iteration pairs every source point with its nearest target point (scipy's
+cKDTree), rejects pairs (trimming to the best ``trim`` share, an adaptive distance gate of three
+robust standard deviations) and weights the rest with Tukey's biweight, then solves
+
+- point-to-point: the weighted Kabsch / Umeyama rotation and translation in closed form;
+- point-to-plane: ``min sum w (n_q . (R p + t - q))^2`` linearised in a small rotation,
+  a 6x6 normal system, the rotation recovered exactly by Rodrigues' formula.
+
+Coarse to fine: the first levels use random subsets of the source (1/16, 1/4, ...), the last
+all of it. Global relaxation: pairwise alignments give virtual correspondences
+``(p in scan i, T_ij p in scan j)``; the absolute poses minimise ``sum |P_i p - P_j q|^2`` over
+all pairs at once (Gauss-Newton on SE(3), the first pose fixed), so a loop's closing error is
+spread over every pair instead of piling up at the last one.
+"""
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from ..errors import InputError
+from ..progress import check_cancelled, report
+from ._common import (as_normals, as_points, diagonal, estimate_normals, kdtree, rigid,
+                      rodrigues)
+
+METHODS = ("point_to_plane", "point_to_point")
+
+
+@dataclass
+class Alignment:
+    """The result of :func:`icp`.
+
+    Attributes
+    ----------
+    transform : (4, 4) float64
+        Rigid transform taking source points onto the target (``x_t = R x_s + t``).
+    rmse : float
+        Root mean square point-to-point distance of the inlier pairs after alignment (metres).
+    fitness : float
+        Share of the source points with an inlier partner (the overlap).
+    iterations : int
+        Iterations run over all levels.
+    inliers : (M,) int64
+        Indices of the source points paired at the end.
+    partners : (M,) int64
+        Their target partners.
+    """
+
+    transform: np.ndarray
+    rmse: float
+    fitness: float
+    iterations: int
+    inliers: np.ndarray = field(repr=False, default=None)
+    partners: np.ndarray = field(repr=False, default=None)
+
+
+@numba.njit(cache=True, nogil=True)
+def _plane_system(p, q, n, w):
+    H = np.zeros((6, 6))
+    g = np.zeros(6)
+    a = np.zeros(6)
+    for i in range(p.shape[0]):
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+        a[0] = py * nz - pz * ny
+        a[1] = pz * nx - px * nz
+        a[2] = px * ny - py * nx
+        a[3] = nx
+        a[4] = ny
+        a[5] = nz
+        r = nx * (q[i, 0] - px) + ny * (q[i, 1] - py) + nz * (q[i, 2] - pz)
+        wi = w[i]
+        for u in range(6):
+            g[u] += wi * a[u] * r
+            for v in range(u, 6):
+                H[u, v] += wi * a[u] * a[v]
+    for u in range(6):
+        for v in range(u):
+            H[u, v] = H[v, u]
+    return H, g
+
+
+def _step_point_to_plane(p, q, n, w):
+    H, g = _plane_system(p, q, n, w)
+    scale = np.trace(H) / 6.0
+    H = H + np.eye(6) * (1e-12 * max(scale, 1e-300))
+    try:
+        x = np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        x = np.linalg.lstsq(H, g, rcond=None)[0]
+    return rigid(rodrigues(x[:3]), x[3:])
+
+
+def _step_point_to_point(p, q, w):
+    ws = w.sum()
+    mp = (w[:, None] * p).sum(0) / ws
+    mq = (w[:, None] * q).sum(0) / ws
+    C = ((p - mp) * w[:, None]).T @ (q - mq)
+    U, _, Vt = np.linalg.svd(C)
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ D @ U.T
+    return rigid(R, mq - R @ mp)
+
+
+def _weights(d, trim, robust):
+    """Inlier mask and weights for distances ``d`` (trimmed, gated, Tukey-weighted)."""
+    m = len(d)
+    keep = np.ones(m, dtype=bool)
+    if trim < 1.0 and m > 10:
+        cut = np.partition(d, int(trim * (m - 1)))[int(trim * (m - 1))]
+        keep &= d <= cut
+    sigma = 1.4826 * np.median(d[keep])
+    w = np.ones(m)
+    if robust == "tukey" and sigma > 0:
+        c = 4.685 * sigma
+        u = d / c
+        w = np.where(u < 1.0, (1 - u * u) ** 2, 0.0)
+        keep &= u < 1.0
+    elif robust == "huber" and sigma > 0:
+        c = 1.345 * sigma
+        w = np.where(d <= c, 1.0, c / np.maximum(d, 1e-300))
+    return keep, w, sigma
+
+
+def icp(source, target, *, init=None, method="point_to_plane", max_distance=None, trim=0.9,
+        robust="tukey", levels=3, max_iterations=30, tolerance=1e-9, target_normals=None,
+        k_normals=12, seed=0, progress=None, cancelled=None):
+    """Align ``source`` onto ``target`` by iterative closest points.
+
+    Parameters
+    ----------
+    source, target : (N, 3), (M, 3) array or PointCloud
+        The clouds (world metres). A PointCloud target with normals gives them to
+        point-to-plane.
+    init : (4, 4) array, optional
+        Starting transform of the source (default identity).
+    method : {"point_to_plane", "point_to_point"}
+    max_distance : float, optional
+        Pairs further apart than this (metres) are rejected at every iteration; default an
+        adaptive gate of 4.685 robust standard deviations of the current distances.
+    trim : float in (0, 1]
+        Share of the closest pairs kept before the robust weighting (trimmed ICP).
+    robust : {"tukey", "huber", "none"}
+        Weight function of the residuals.
+    levels : int
+        Coarse-to-fine levels; level ``l`` of ``L`` uses ``1 / 4**(L - 1 - l)`` of the source.
+    max_iterations : int
+        Iterations per level.
+    tolerance : float
+        A level ends when an update moves the points by less than ``tolerance`` times the
+        target's bounding-box diagonal.
+    target_normals : (M, 3) array, optional
+        Target normals (point-to-plane); estimated by PCA of ``k_normals`` neighbours when
+        missing.
+    seed : int
+        Seed of the subsampling.
+
+    Returns
+    -------
+    Alignment
+        ``transform`` (4, 4), ``rmse`` (metres), ``fitness``, ``iterations``.
+    """
+    if method not in METHODS:
+        raise InputError(f"icp: method {method!r} is not one of {', '.join(METHODS)}")
+    if robust not in ("tukey", "huber", "none"):
+        raise InputError(f"icp: robust {robust!r} is not tukey, huber or none")
+    if not 0.05 <= float(trim) <= 1.0:
+        raise InputError(f"icp: trim = {trim} must lie in [0.05, 1]")
+    if target_normals is None and getattr(target, "normals", None) is not None:
+        target_normals = target.normals
+    src = as_points(source, "icp source", min_count=6)
+    tgt = as_points(target, "icp target", min_count=6)
+    T = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError("icp: init must be a finite 4x4 matrix")
+    diag = max(diagonal(tgt), 1e-300)
+    tree = kdtree(tgt)
+    if method == "point_to_plane":
+        nrm = estimate_normals(tgt, k=k_normals, orient="none", tree=tree) \
+            if target_normals is None else as_normals(target_normals, len(tgt), "icp target normals")
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(src))
+    levels = max(1, int(levels))
+    its = 0
+    for level in range(levels):
+        m = max(min(len(src), 2000), len(src) // 4 ** (levels - 1 - level))
+        p_all = src[np.sort(order[:m])]
+        for it in range(int(max_iterations)):
+            check_cancelled(cancelled)
+            p = p_all @ T[:3, :3].T + T[:3, 3]
+            d, j = tree.query(p, workers=-1,
+                              distance_upper_bound=np.inf if max_distance is None else max_distance)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                raise InputError("icp: fewer than 6 point pairs within max_distance; the clouds "
+                                 "do not overlap or max_distance is too small")
+            keep, w, _ = _weights(d[ok], trim, robust)
+            idx = np.flatnonzero(ok)[keep]
+            if len(idx) < 6:
+                raise InputError("icp: fewer than 6 inlier pairs; the clouds barely overlap")
+            wk = w[keep]
+            if method == "point_to_plane":
+                dT = _step_point_to_plane(p[idx], tgt[j[idx]], nrm[j[idx]], wk)
+            else:
+                dT = _step_point_to_point(p[idx], tgt[j[idx]], wk)
+            T = dT @ T
+            its += 1
+            moved = np.abs(p @ (dT[:3, :3] - np.eye(3)).T + dT[:3, 3]).max()
+            if moved < tolerance * diag:
+                break
+        report(progress, (level + 1) / levels, f"icp level {level + 1}/{levels}")
+    # final pairing at full resolution for the figures
+    p = src @ T[:3, :3].T + T[:3, 3]
+    d, j = tree.query(p, workers=-1,
+                      distance_upper_bound=np.inf if max_distance is None else max_distance)
+    ok = np.flatnonzero(np.isfinite(d))
+    if len(ok) < 6:
+        raise InputError("icp: the aligned clouds do not overlap")
+    keep, _, _ = _weights(d[ok], trim, robust if robust != "none" else "tukey")
+    idx = ok[keep]
+    rmse = float(np.sqrt(np.mean(d[idx] ** 2)))
+    return Alignment(T, rmse, float(len(idx) / len(src)), its, idx, j[idx])
+
+
+@dataclass
+class GlobalAlignment:
+    """The result of :func:`align_pairs_global`.
+
+    Attributes
+    ----------
+    poses : list of (4, 4) float64
+        Per scan, the transform taking its points into the common frame (the first scan's,
+        or ``init_poses[0]``'s).
+    pairs : list of dict
+        Per accepted pair: ``i``, ``j``, ``transform`` (scan i onto scan j), ``rmse``, ``fitness``.
+    residual_before, residual_after : float
+        RMS of the virtual correspondences' disagreement (metres) with the spanning-tree poses
+        and after the relaxation.
+    """
+
+    poses: list
+    pairs: list
+    residual_before: float
+    residual_after: float
+
+
+def _skew(v):
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], 1),
+                     np.stack([v[:, 2], z, -v[:, 0]], 1),
+                     np.stack([-v[:, 1], v[:, 0], z], 1)], 1)
+
+
+def _residual(poses, links):
+    tot, cnt = 0.0, 0
+    for i, j, p, q in links:
+        a = p @ poses[i][:3, :3].T + poses[i][:3, 3]
+        b = q @ poses[j][:3, :3].T + poses[j][:3, 3]
+        tot += float(np.sum((a - b) ** 2))
+        cnt += len(p)
+    return np.sqrt(tot / max(cnt, 1))
+
+
+def align_pairs_global(clouds, pairs=None, init_poses=None, min_fitness=0.2, samples=2000,
+                       iterations=20, progress=None, cancelled=None, **icp_params):
+    """Align several overlapping scans at once.
+
+    Parameters
+    ----------
+    clouds : list of (N_i, 3) arrays or PointClouds
+        The scans, each in its own frame (metres).
+    pairs : list of (i, j), optional
+        Pairs to align (default every pair i < j); pairs whose ICP fitness is below
+        ``min_fitness`` are dropped as not overlapping.
+    init_poses : list of (4, 4), optional
+        Rough poses of the scans in the common frame (default identity).
+    samples : int
+        Virtual correspondences kept per pair.
+    iterations : int
+        Gauss-Newton iterations of the relaxation.
+    icp_params
+        Passed to :func:`icp` (``method``, ``trim``, ``levels`` ...).
+
+    Returns
+    -------
+    GlobalAlignment
+    """
+    n = len(clouds)
+    if n < 2:
+        raise InputError("align_pairs_global needs at least two scans")
+    pts = [as_points(c, f"scan {k}", min_count=6) for k, c in enumerate(clouds)]
+    nrms = [getattr(c, "normals", None) for c in clouds]
+    init = [np.eye(4) if init_poses is None else np.asarray(init_poses[k], dtype=np.float64)
+            for k in range(n)]
+    if pairs is None:
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    rng = np.random.default_rng(0)
+    accepted, links = [], []
+    for c, (i, j) in enumerate(pairs):
+        check_cancelled(cancelled)
+        if not (0 <= i < n and 0 <= j < n) or i == j:
+            raise InputError(f"align_pairs_global: pair ({i}, {j}) does not name two scans")
+        guess = np.linalg.inv(init[j]) @ init[i]
+        try:
+            res = icp(pts[i], pts[j], init=guess, target_normals=nrms[j], **icp_params)
+        except InputError:
+            continue
+        report(progress, 0.8 * (c + 1) / len(pairs), f"pair {i}-{j}")
+        if res.fitness < min_fitness:
+            continue
+        accepted.append({"i": i, "j": j, "transform": res.transform, "rmse": res.rmse,
+                         "fitness": res.fitness})
+        sel = res.inliers if len(res.inliers) <= samples else \
+            rng.choice(res.inliers, samples, replace=False)
+        p = pts[i][sel]
+        links.append((i, j, p, p @ res.transform[:3, :3].T + res.transform[:3, 3]))
+    # spanning tree of the pairs from scan 0
+    poses = [None] * n
+    poses[0] = init[0]
+    adj = {k: [] for k in range(n)}
+    for a in accepted:
+        adj[a["i"]].append((a["j"], np.linalg.inv(a["transform"])))
+        adj[a["j"]].append((a["i"], a["transform"]))
+    queue = deque([0])
+    while queue:
+        u = queue.popleft()
+        for v, Tuv in adj[u]:
+            # Tuv maps scan v's frame into scan u's (x_u = Tuv x_v), so P_v = P_u Tuv
+            if poses[v] is None:
+                poses[v] = poses[u] @ Tuv
+                queue.append(v)
+    missing = [k for k in range(n) if poses[k] is None]
+    if missing:
+        raise InputError(f"align_pairs_global: scan(s) {missing} overlap no other scan "
+                         "connected to scan 0; give init_poses closer to the truth")
+    before = _residual(poses, links)
+    free = n - 1
+    for _ in range(int(iterations)):
+        check_cancelled(cancelled)
+        H = np.zeros((6 * n, 6 * n))
+        g = np.zeros(6 * n)
+        for i, j, p, q in links:
+            a = p @ poses[i][:3, :3].T + poses[i][:3, 3]
+            b = q @ poses[j][:3, :3].T + poses[j][:3, 3]
+            r = (a - b).reshape(-1)
+            m = len(p)
+            J = np.zeros((m, 3, 12))
+            J[:, :, 0:3] = -_skew(a)
+            J[:, :, 3:6] = np.eye(3)
+            J[:, :, 6:9] = _skew(b)
+            J[:, :, 9:12] = -np.eye(3)
+            J = J.reshape(3 * m, 12)
+            blocks = [slice(6 * i, 6 * i + 6), slice(6 * j, 6 * j + 6)]
+            JtJ = J.T @ J
+            Jtr = J.T @ r
+            for u in range(2):
+                g[blocks[u]] += Jtr[6 * u:6 * u + 6]
+                for v in range(2):
+                    H[blocks[u], blocks[v]] += JtJ[6 * u:6 * u + 6, 6 * v:6 * v + 6]
+        Hf = H[6:, 6:] + np.eye(6 * free) * 1e-12 * max(np.trace(H) / max(6 * free, 1), 1e-300)
+        dx = -np.linalg.solve(Hf, g[6:])
+        step = 0.0
+        for k in range(1, n):
+            w, t = dx[6 * (k - 1):6 * (k - 1) + 3], dx[6 * (k - 1) + 3:6 * k]
+            poses[k] = rigid(rodrigues(w), t) @ poses[k]
+            step = max(step, np.abs(dx[6 * (k - 1):6 * k]).max())
+        if step < 1e-12:
+            break
+    after = _residual(poses, links)
+    report(progress, 1.0, "global alignment done")
+    return GlobalAlignment(poses, accepted, float(before), float(after))

@@ -1,0 +1,513 @@
+"""Screened Poisson surface reconstruction (Kazhdan, Bolitho and Hoppe 2006; Kazhdan and
+Hoppe 2013) on a dense grid.
+
+The oriented points define a vector field ``V``: each normal, weighted by the surface area
+its point stands for (``pi r_k^2 / k`` from the distance to its k-th neighbour), is splatted
+trilinearly onto the faces of a cell-centred grid of ``2**depth`` cells per side (a staggered,
+MAC-style layout, so divergence and gradient are exact adjoints). The indicator ``u`` (1
+inside, 0 outside, Dirichlet 0 at the grid boundary) minimises
+
+    ``sum_faces (grad u + V)^2 + alpha sum_p w_p (u(p) - 1/2)^2``
+
+whose normal equations ``(-L + alpha S) u = div V + alpha/2 s`` (``L`` the 7-point Laplacian,
+``S = sum_p w_p b_p b_p^T`` with ``b_p`` the trilinear weights of point p, ``s = sum_p w_p b_p``)
+are solved by conjugate gradients preconditioned with a geometric multigrid V-cycle (damped
+Jacobi smoothing, trilinear prolongation, its transpose as restriction), all in numba.
+The second term is the screening: it pulls the level set through the points.
+
+The surface is the level ``mean(u(p))`` (scikit-image's marching cubes). Each vertex carries
+the attribute ``density``, the sampling density around it (splatted sample area, blurred,
+relative to the median of the points'); ``trim`` drops vertices whose density falls below
+that fraction, the unsupported surface the solver closes over holes.
+"""
+
+import numba
+import numpy as np
+
+from ..errors import InputError
+from ..memory import check_allocation
+from ..progress import check_cancelled, report
+from ..results import Mesh
+from ._common import as_normals, as_points, compact, kdtree, vertex_normals
+
+
+# --- grid kernels ---------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _splat(grid, g, values):
+    nx, ny, nz = grid.shape
+    for p in range(g.shape[0]):
+        x, y, z = g[p, 0], g[p, 1], g[p, 2]
+        i0 = int(np.floor(x))
+        j0 = int(np.floor(y))
+        k0 = int(np.floor(z))
+        fx = x - i0
+        fy = y - j0
+        fz = z - k0
+        for di in range(2):
+            i = i0 + di
+            if i < 0 or i >= nx:
+                continue
+            wx = fx if di else 1.0 - fx
+            for dj in range(2):
+                j = j0 + dj
+                if j < 0 or j >= ny:
+                    continue
+                wy = fy if dj else 1.0 - fy
+                for dk in range(2):
+                    k = k0 + dk
+                    if k < 0 or k >= nz:
+                        continue
+                    wz = fz if dk else 1.0 - fz
+                    grid[i, j, k] += wx * wy * wz * values[p]
+
+
+@numba.njit(cache=True, nogil=True)
+def _splat_squared(grid, g, values):
+    nx, ny, nz = grid.shape
+    for p in range(g.shape[0]):
+        x, y, z = g[p, 0], g[p, 1], g[p, 2]
+        i0 = int(np.floor(x))
+        j0 = int(np.floor(y))
+        k0 = int(np.floor(z))
+        fx = x - i0
+        fy = y - j0
+        fz = z - k0
+        for di in range(2):
+            i = i0 + di
+            if i < 0 or i >= nx:
+                continue
+            wx = fx if di else 1.0 - fx
+            for dj in range(2):
+                j = j0 + dj
+                if j < 0 or j >= ny:
+                    continue
+                wy = fy if dj else 1.0 - fy
+                for dk in range(2):
+                    k = k0 + dk
+                    if k < 0 or k >= nz:
+                        continue
+                    wz = fz if dk else 1.0 - fz
+                    b = wx * wy * wz
+                    grid[i, j, k] += b * b * values[p]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _sample(grid, g):
+    nx, ny, nz = grid.shape
+    out = np.zeros(g.shape[0])
+    for p in numba.prange(g.shape[0]):
+        x, y, z = g[p, 0], g[p, 1], g[p, 2]
+        i0 = int(np.floor(x))
+        j0 = int(np.floor(y))
+        k0 = int(np.floor(z))
+        fx = x - i0
+        fy = y - j0
+        fz = z - k0
+        acc = 0.0
+        for di in range(2):
+            i = i0 + di
+            if i < 0 or i >= nx:
+                continue
+            wx = fx if di else 1.0 - fx
+            for dj in range(2):
+                j = j0 + dj
+                if j < 0 or j >= ny:
+                    continue
+                wy = fy if dj else 1.0 - fy
+                for dk in range(2):
+                    k = k0 + dk
+                    if k < 0 or k >= nz:
+                        continue
+                    wz = fz if dk else 1.0 - fz
+                    acc += wx * wy * wz * grid[i, j, k]
+        out[p] = acc
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _screen_add(u, out, g, w, alpha):
+    """out += alpha * sum_p w_p b_p (b_p . u)."""
+    nx, ny, nz = u.shape
+    for p in range(g.shape[0]):
+        x, y, z = g[p, 0], g[p, 1], g[p, 2]
+        i0 = int(np.floor(x))
+        j0 = int(np.floor(y))
+        k0 = int(np.floor(z))
+        fx = x - i0
+        fy = y - j0
+        fz = z - k0
+        acc = 0.0
+        for c in range(8):
+            di, dj, dk = c >> 2, (c >> 1) & 1, c & 1
+            i, j, k = i0 + di, j0 + dj, k0 + dk
+            if i < 0 or i >= nx or j < 0 or j >= ny or k < 0 or k >= nz:
+                continue
+            b = (fx if di else 1 - fx) * (fy if dj else 1 - fy) * (fz if dk else 1 - fz)
+            acc += b * u[i, j, k]
+        acc *= alpha * w[p]
+        for c in range(8):
+            di, dj, dk = c >> 2, (c >> 1) & 1, c & 1
+            i, j, k = i0 + di, j0 + dj, k0 + dk
+            if i < 0 or i >= nx or j < 0 or j >= ny or k < 0 or k >= nz:
+                continue
+            b = (fx if di else 1 - fx) * (fy if dj else 1 - fy) * (fz if dk else 1 - fz)
+            out[i, j, k] += b * acc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, jacobi):
+    """One k-row of ``c (6 x - sum of neighbours) + alpha D x`` (zero outside the grid), or of
+    a damped Jacobi sweep on it; the inner loop has no branches so it vectorises."""
+    nx, ny, nz = x.shape
+    xa = x[i - 1, j] if i > 0 else zero
+    xb = x[i + 1, j] if i < nx - 1 else zero
+    xc = x[i, j - 1] if j > 0 else zero
+    xd = x[i, j + 1] if j < ny - 1 else zero
+    xr = x[i, j]
+    Dr = D[i, j]
+    br = b[i, j]
+    o = out[i, j]
+    for k in range(nz):
+        s = xa[k] + xb[k] + xc[k] + xd[k]
+        if k > 0:
+            s += xr[k - 1]
+        if k < nz - 1:
+            s += xr[k + 1]
+        ax = c * (6.0 * xr[k] - s) + alpha * Dr[k] * xr[k]
+        if jacobi:
+            o[k] = xr[k] + omega * (br[k] - ax) / (6.0 * c + alpha * Dr[k])
+        else:
+            o[k] = ax
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _apply(x, c, D, alpha, out):
+    """out = c (6 x - sum of the 6 neighbours, 0 outside) + alpha D x."""
+    nx, ny, nz = x.shape
+    zero = np.zeros(nz, x.dtype)
+    for i in numba.prange(nx):
+        for j in range(ny):
+            _stencil_row(x, i, j, zero, c, D, alpha, x, 0.0, out, False)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _jacobi(x, b, c, D, alpha, omega, out):
+    """out = x + omega (b - A x) / diag(A)."""
+    nx, ny, nz = x.shape
+    zero = np.zeros(nz, x.dtype)
+    for i in numba.prange(nx):
+        for j in range(ny):
+            _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, True)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _restrict(f, out):
+    """Coarse = P^T fine / 8 with the cell-centred trilinear prolongation P."""
+    nx, ny, nz = out.shape
+    fx, fy, fz = f.shape
+    w = np.array([0.25, 0.75, 0.75, 0.25])
+    for I in numba.prange(nx):
+        for J in range(ny):
+            for K in range(nz):
+                acc = 0.0
+                for a in range(4):
+                    i = 2 * I - 1 + a
+                    if i < 0 or i >= fx:
+                        continue
+                    for b in range(4):
+                        j = 2 * J - 1 + b
+                        if j < 0 or j >= fy:
+                            continue
+                        wab = w[a] * w[b]
+                        for c in range(4):
+                            k = 2 * K - 1 + c
+                            if k < 0 or k >= fz:
+                                continue
+                            acc += wab * w[c] * f[i, j, k]
+                out[I, J, K] = acc / 8.0
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _prolong_add(cg, f):
+    """fine += P coarse (cell-centred trilinear: weights 3/4, 1/4 per axis)."""
+    fx, fy, fz = f.shape
+    cx, cy, cz = cg.shape
+    for i in numba.prange(fx):
+        I0 = i // 2
+        I1 = I0 - 1 if i % 2 == 0 else I0 + 1
+        for j in range(fy):
+            J0 = j // 2
+            J1 = J0 - 1 if j % 2 == 0 else J0 + 1
+            for k in range(fz):
+                K0 = k // 2
+                K1 = K0 - 1 if k % 2 == 0 else K0 + 1
+                acc = 0.0
+                for a in range(2):
+                    I = I0 if a == 0 else I1
+                    if I < 0 or I >= cx:
+                        continue
+                    wa = 0.75 if a == 0 else 0.25
+                    for b in range(2):
+                        J = J0 if b == 0 else J1
+                        if J < 0 or J >= cy:
+                            continue
+                        wb = 0.75 if b == 0 else 0.25
+                        for c in range(2):
+                            K = K0 if c == 0 else K1
+                            if K < 0 or K >= cz:
+                                continue
+                            wc = 0.75 if c == 0 else 0.25
+                            acc += wa * wb * wc * cg[I, J, K]
+                f[i, j, k] += acc
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _divergence(vx, vy, vz, out):
+    nx, ny, nz = out.shape
+    for i in numba.prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                out[i, j, k] = (vx[i + 1, j, k] - vx[i, j, k] + vy[i, j + 1, k] - vy[i, j, k]
+                                + vz[i, j, k + 1] - vz[i, j, k])
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _dot(a, b):
+    s = 0.0
+    for i in numba.prange(a.size):
+        s += np.float64(a[i]) * b[i]
+    return s
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _axpy(alpha, x, y):
+    """y += alpha x (flat arrays)."""
+    for i in numba.prange(x.size):
+        y[i] += alpha * x[i]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _xpby(x, beta, y):
+    """y = x + beta y (flat arrays)."""
+    for i in numba.prange(x.size):
+        y[i] = x[i] + beta * y[i]
+
+
+# --- multigrid-preconditioned conjugate gradients ------------------------------------------
+class _Hierarchy:
+    _omega = 2.0 / 3.0  # damped Jacobi weight
+
+    def __init__(self, n, D0, alpha, smooth=2, coarsest=4):
+        self.alpha = alpha
+        self.smooth = smooth
+        self.levels = []
+        D = D0
+        size = n
+        level = 0
+        while True:
+            self.levels.append({"c": 4.0 ** (-level), "D": D, "shape": D.shape,
+                                "x": np.zeros(D.shape, np.float32),
+                                "t": np.zeros(D.shape, np.float32),
+                                "r": np.zeros(D.shape, np.float32),
+                                "b": np.zeros(D.shape, np.float32)})
+            if size <= coarsest or size % 2:
+                break
+            size //= 2
+            Dc = np.zeros((size,) * 3, np.float32)
+            _restrict(D, Dc)
+            D = Dc
+            level += 1
+
+    def _smooth(self, L, b, sweeps):
+        x, t = L["x"], L["t"]
+        for _ in range(sweeps // 2):  # ping-pong, an even number of sweeps ends in x
+            _jacobi(x, b, L["c"], L["D"], self.alpha, self._omega, t)
+            _jacobi(t, b, L["c"], L["D"], self.alpha, self._omega, x)
+
+    def vcycle(self, b, out):
+        """out = M^-1 b (a symmetric positive definite V-cycle)."""
+        self.levels[0]["b"][...] = b
+        nl = len(self.levels)
+        for lv in range(nl):
+            L = self.levels[lv]
+            L["x"][...] = 0.0
+            if lv == nl - 1:
+                self._smooth(L, L["b"], 40)
+                break
+            self._smooth(L, L["b"], self.smooth)
+            _apply(L["x"], L["c"], L["D"], self.alpha, L["r"])
+            L["r"][...] = L["b"] - L["r"]
+            _restrict(L["r"], self.levels[lv + 1]["b"])
+        for lv in range(nl - 2, -1, -1):
+            L = self.levels[lv]
+            _prolong_add(self.levels[lv + 1]["x"], L["x"])
+            self._smooth(L, L["b"], self.smooth)
+        out[...] = self.levels[0]["x"]
+
+
+def _pcg(b, apply_A, precond, tol, max_iter, cancelled=None, progress=None):
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = np.zeros_like(b)
+    Ap = np.zeros_like(b)
+    precond(r, z)
+    p = z.copy()
+    rz = _dot(r.ravel(), z.ravel())
+    bnorm = np.sqrt(_dot(b.ravel(), b.ravel()))
+    if bnorm == 0:
+        return x, 0, 0.0
+    rel = 1.0
+    for it in range(1, max_iter + 1):
+        check_cancelled(cancelled)
+        apply_A(p, Ap)
+        pAp = _dot(p.ravel(), Ap.ravel())
+        if pAp <= 0:
+            break
+        a = rz / pAp
+        _axpy(a, p.ravel(), x.ravel())
+        _axpy(-a, Ap.ravel(), r.ravel())
+        rel = np.sqrt(_dot(r.ravel(), r.ravel())) / bnorm
+        report(progress, min(1.0, np.log(max(rel, 1e-12)) / np.log(tol)), "poisson solve")
+        if rel < tol:
+            break
+        precond(r, z)
+        rz_new = _dot(r.ravel(), z.ravel())
+        _xpby(z.ravel(), rz_new / rz, p.ravel())
+        rz = rz_new
+    return x, it, rel
+
+
+def _blur(a, passes=2):
+    """Separable [1 2 1]/4 blur along each axis, ``passes`` times (zero outside)."""
+    out = a.astype(np.float32)
+    for _ in range(passes):
+        for ax in range(3):
+            pad = np.pad(out, [(1, 1) if d == ax else (0, 0) for d in range(3)])
+            sl = [slice(None)] * 3
+            lo, mid, hi = list(sl), list(sl), list(sl)
+            lo[ax], mid[ax], hi[ax] = slice(0, -2), slice(1, -1), slice(2, None)
+            out = 0.25 * pad[tuple(lo)] + 0.5 * pad[tuple(mid)] + 0.25 * pad[tuple(hi)]
+    return out
+
+
+def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0, k_area=8,
+                        trim=0.0, tolerance=1e-5, max_iterations=80, return_grid=False,
+                        progress=None, cancelled=None):
+    """Watertight mesh of an oriented point set by screened Poisson reconstruction.
+
+    Parameters
+    ----------
+    points : (N, 3) array or PointCloud
+        Samples of the surface (world metres); a PointCloud brings its normals.
+    normals : (N, 3) array or None
+        Outward normals (need not be unit; they are normalised). Required.
+    depth : int
+        Grid of ``2**depth`` cells per side (5..9; 8 = 256^3, as Open3D's ``depth``).
+    scale : float
+        The grid's cube is the points' bounding cube enlarged by this factor.
+    screening : float
+        ``alpha``, the weight of the screening term (0 = the unscreened 2006 method).
+    k_area : int
+        Neighbours for the area each point stands for.
+    trim : float
+        Drop vertices whose sampling density is below ``trim`` times the points' median
+        density (0 keeps the watertight surface; 0.1 - 0.5 removes surface closed over holes).
+    tolerance : float
+        Relative residual at which conjugate gradients stop.
+    max_iterations : int
+        Conjugate gradient iterations at most.
+    return_grid : bool
+        Also return a dict with ``indicator`` (the solved grid), ``origin``, ``cell``, ``iso``,
+        ``iterations``, ``residual``.
+
+    Returns
+    -------
+    Mesh
+        Vertices (metres), outward-facing triangles, vertex normals, attribute ``density``.
+    """
+    if normals is None and getattr(points, "normals", None) is not None:
+        normals = points.normals
+    pts = as_points(points, "poisson points", min_count=10)
+    if normals is None:
+        raise InputError("poisson: the points have no normals; Poisson reconstruction needs "
+                         "oriented points (estimate normals first, e.g. "
+                         "core.surface.estimate_normals, or use method tsdf with depth maps)")
+    nrm = as_normals(normals, len(pts), "poisson normals")
+    depth = int(depth)
+    if not 4 <= depth <= 10:
+        raise InputError(f"poisson: depth {depth} must lie in [4, 10]")
+    if not scale >= 1.0:
+        raise InputError("poisson: scale must be at least 1")
+    if screening < 0:
+        raise InputError("poisson: screening must be >= 0")
+    n = 2 ** depth
+    # volumes: V (3 staggered), rhs, D, density, PCG (x, r, z, p, Ap), multigrid (4 per level)
+    check_allocation("Poisson grid", (n + 1, n, n), 4 * (3 + 3 + 5 + 4 * 8 / 7 + 1),
+                     "lower depth")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    side = float((hi - lo).max()) * scale
+    if side <= 0:
+        raise InputError("poisson: all points coincide")
+    origin = (lo + hi) / 2 - side / 2
+    h = side / n
+    g = (pts - origin) / h - 0.5
+    tree = kdtree(pts)
+    kq = int(min(max(k_area, 2), len(pts) - 1)) + 1
+    dist, _ = tree.query(pts, k=kq, workers=-1)
+    rk = dist[:, -1]
+    area = np.pi * rk * rk / (kq - 1)
+    area = np.minimum(area, 10.0 * np.median(area) + 1e-300)
+    w = area / (h * h)
+    report(progress, 0.05, "poisson: splatting normals")
+    vx = np.zeros((n + 1, n, n), np.float32)
+    vy = np.zeros((n, n + 1, n), np.float32)
+    vz = np.zeros((n, n, n + 1), np.float32)
+    for ax, grid in enumerate((vx, vy, vz)):
+        ga = g.copy()
+        ga[:, ax] += 0.5
+        _splat(grid, ga, nrm[:, ax] * w)
+    rhs = np.zeros((n, n, n), np.float32)
+    _divergence(vx, vy, vz, rhs)
+    del vx, vy, vz
+    s = np.zeros((n, n, n), np.float32)
+    _splat(s, g, w)
+    alpha = float(screening)
+    rhs += (0.5 * alpha) * s
+    D0 = np.zeros((n, n, n), np.float32)
+    _splat_squared(D0, g, w)
+    check_cancelled(cancelled)
+    hier = _Hierarchy(n, D0, alpha)
+    zeros = np.zeros((1, 1, 1), np.float32)
+
+    def apply_A(x, out):
+        _apply(x, 1.0, D0, 0.0, out)
+        if alpha > 0:
+            _screen_add(x, out, g, w, alpha)
+
+    report(progress, 0.1, "poisson: solving")
+    u, its, rel = _pcg(rhs, apply_A, hier.vcycle, float(tolerance), int(max_iterations),
+                       cancelled, None)
+    del zeros
+    report(progress, 0.8, "poisson: extracting the surface")
+    iso = float(np.mean(_sample(u, g)))
+    from skimage.measure import marching_cubes
+    vol = (iso - u).astype(np.float32)
+    if vol.min() >= 0 or vol.max() <= 0:
+        raise InputError("poisson: the indicator has no level set; are the normals oriented "
+                         "consistently (all outward)?")
+    verts, faces, _, _ = marching_cubes(vol, level=0.0, allow_degenerate=False)
+    faces = faces.astype(np.int64)
+    dens_grid = _blur(s)
+    ref = float(np.median(_sample(dens_grid, g)))
+    dens = _sample(dens_grid, verts.astype(np.float64)) / max(ref, 1e-300)
+    V = origin + (verts.astype(np.float64) + 0.5) * h
+    if trim > 0:
+        faces, kept = compact(V, faces, dens >= trim)
+        V, dens = V[kept], dens[kept]
+    mesh = Mesh(V, faces, None, vertex_normals(V, faces) if len(faces) else None,
+                {"density": dens.astype(np.float32)})
+    report(progress, 1.0, "poisson done")
+    if return_grid:
+        return mesh, {"indicator": u, "origin": origin, "cell": h, "iso": iso,
+                      "iterations": its, "residual": rel}
+    return mesh

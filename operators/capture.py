@@ -1,0 +1,99 @@
+"""SCANLAB_OT_capture: render the rig into a capture folder.
+
+Headless (``EXEC_DEFAULT`` or ``--background``) it blocks; invoked from the UI it renders one
+frame per timer tick, shows progress in the status bar and stops cleanly on Esc (no folder
+left, scene restored).
+"""
+
+import bpy
+
+from ..addon import capture as cap_mod, rigs
+from ..core.errors import CancelledError, ScanLabError
+from .common import abspath, report_error, status
+
+
+class SCANLAB_OT_capture(bpy.types.Operator):
+    """Render the rig into a capture folder (images, calibration, ground truth)"""
+
+    bl_idname = "scanlab.capture"
+    bl_label = "Capture"
+    bl_options = {"REGISTER"}
+
+    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH",
+                                        description="Capture folder ('' = the panel's)")
+    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
+                                      description="Replace an existing capture folder")
+
+    _steps = None
+    _timer = None
+    _folder = ""
+
+    def _prepare(self, context):
+        root = rigs.find_rig(context.scene)
+        if root is None:
+            raise ScanLabError("the scene has no ScanLab rig; add one (scanlab.add_rig) first")
+        s = context.scene.scanlab
+        folder = abspath(self.directory or s.capture_dir)
+        overwrite = self.overwrite or (not self.directory and s.overwrite)
+        return root, folder, overwrite
+
+    def _done(self, context, folder):
+        context.scene.scanlab.capture_dir = folder
+        context.scene.scanlab.status = f"captured {folder}"
+        self.report({"INFO"}, f"capture written to {folder}")
+
+    def execute(self, context):
+        try:
+            root, folder, overwrite = self._prepare(context)
+            folder = cap_mod.capture_rig(root, folder, overwrite=overwrite)
+        except ScanLabError as err:
+            return report_error(self, err)
+        self._done(context, folder)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            root, folder, overwrite = self._prepare(context)
+            self._steps = cap_mod.capture_steps(root, folder, overwrite=overwrite)
+        except ScanLabError as err:
+            return report_error(self, err)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _finish(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        status(context, None)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._steps.close()  # the generator's finally restores the scene, no folder stays
+            self._finish(context)
+            self.report({"WARNING"}, "capture cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            fraction, message = next(self._steps)
+        except StopIteration as stop:
+            self._finish(context)
+            self._done(context, stop.value)
+            return {"FINISHED"}
+        except (ScanLabError, CancelledError) as err:
+            self._finish(context)
+            return report_error(self, err)
+        context.window_manager.progress_update(int(100 * fraction))
+        context.scene.scanlab.progress = fraction
+        status(context, f"ScanLab: {message} ({100 * fraction:.0f} %) - Esc to cancel")
+        return {"RUNNING_MODAL"}
+
+
+CLASSES = (SCANLAB_OT_capture,)

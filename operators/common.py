@@ -1,0 +1,42 @@
+"""Shared by the operators: user errors become reports, paths resolve like Blender's."""
+
+import os
+
+import bpy
+
+from ..core.errors import ScanLabError
+
+
+def abspath(path):
+    """An absolute file-system path for a Blender path ('//' = the .blend file's folder, or the
+    current folder while the file is unsaved)."""
+    path = bpy.path.abspath(path) if path.startswith("//") and bpy.data.filepath else \
+        (path[2:] if path.startswith("//") else path)
+    return os.path.abspath(os.path.expanduser(path))
+
+
+def parse_assignments(text, what="params"):
+    """``"a=1 b=2"`` or ``"a=1, b=2"`` -> {"a": "1", "b": "2"} (values coerced by the registry)."""
+    out = {}
+    for item in text.replace(",", " ").split():
+        if "=" not in item:
+            raise ScanLabError(f"{what}: {item!r} is not NAME=VALUE")
+        name, value = item.split("=", 1)
+        out[name.strip()] = value.strip()
+    return out
+
+
+def report_error(op, err):
+    """Report ``err`` on ``op`` and return {'CANCELLED'}; only ScanLabError is a user error."""
+    op.report({"ERROR"}, str(err))
+    return {"CANCELLED"}
+
+
+def status(context, text):
+    """Show ``text`` in the status bar (None clears it); harmless without a window."""
+    ws = getattr(context, "workspace", None)
+    if ws is not None:
+        try:
+            ws.status_text_set(text)
+        except (AttributeError, RuntimeError, TypeError):
+            pass

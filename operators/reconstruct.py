@@ -1,0 +1,232 @@
+"""SCANLAB_OT_reconstruct: run a registered method on a capture and import the result.
+
+The operator class is made at register time from ``core.registry``: besides ``method``, it has
+one property per parameter name that all methods use with the same type (so headless scripts can
+write ``bpy.ops.scanlab.reconstruct(method="ssd", window=7)``), and ``params`` ("NAME=VALUE ...")
+for anything else. Values come from the panel (``scene.scanlab.params``), then the properties
+that were set explicitly, then ``params``.
+Headless it blocks; from the UI the method runs in a worker thread (its numba kernels release
+the GIL) while a modal timer shows progress; Esc cancels. Blender data is touched only on the
+main thread (loading the capture, importing the result).
+"""
+
+import json
+import os
+import threading
+import time
+
+import bpy
+
+from ..addon import importers, properties
+from ..core import registry
+from ..core.capture import Capture
+from ..core.errors import CancelledError, ScanLabError
+from .common import abspath, parse_assignments, report_error, status
+
+_FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result")
+
+
+def shared_params():
+    """Parameter name -> Param for names every method that has them uses with one type."""
+    seen, clash = {}, set()
+    for m in registry.methods():
+        for p in m.params:
+            if p.name in _FIXED:
+                clash.add(p.name)
+            elif p.name in seen and (seen[p.name].type is not p.type or
+                                     seen[p.name].choices != p.choices):
+                clash.add(p.name)
+            else:
+                seen.setdefault(p.name, p)
+    return {k: v for k, v in seen.items() if k not in clash}
+
+
+def save_result(result, folder):
+    """Write ``result`` into ``folder``; returns the main file written."""
+    os.makedirs(folder, exist_ok=True)
+    kind = result.kind
+    if kind in ("depth", "normals"):
+        result.save(folder)
+        if kind == "depth":
+            path = os.path.join(folder, "result.ply")
+            result.to_points().save(path)
+            return path
+        return os.path.join(folder, "normals.exr")
+    if kind == "voxels":
+        path = os.path.join(folder, "voxels.npz")
+    elif kind == "cameras":
+        path = os.path.join(folder, "points.ply")
+        result.points.save(path)
+        return path
+    else:
+        path = os.path.join(folder, "result.ply")
+    result.save(path)
+    return path
+
+
+def _metrics(result, capture):
+    try:
+        from ..core.metrics import accuracy_completeness
+        surface = capture.surface_points()
+        if surface is None or capture.diagonal is None:
+            return {}
+        pts = result.to_points().points if hasattr(result, "to_points") else \
+            getattr(result, "points", None)
+        if pts is None:
+            pts = result.surface_points().points
+        return accuracy_completeness(pts, surface, capture.diagonal)
+    except Exception:  # noqa: BLE001 - metrics are informative, never a reason to fail
+        return {}
+
+
+class _Base:
+    """Behaviour of the generated operator class."""
+
+    bl_idname = "scanlab.reconstruct"
+    bl_label = "Reconstruct"
+    bl_description = "Reconstruct the capture with the chosen method and import the result"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def _setup(self, context):
+        s = context.scene.scanlab
+        method = registry.get(self.method)
+        folder = abspath(self.capture_dir or s.capture_dir)
+        capture = Capture.load(folder)
+        method.check_rig(capture.rig)
+        overrides = properties.method_overrides(context.scene, method) \
+            if self.use_panel_params else {}
+        names = {p.name for p in method.params}
+        for key in shared_params():
+            if key in names and self.properties.is_property_set(key):
+                overrides[key] = getattr(self, key)
+        overrides.update(parse_assignments(self.params))
+        params = method.resolve(overrides)
+        return method, capture, params, folder
+
+    def _finish_import(self, context, method, capture, params, result, seconds):
+        s = context.scene.scanlab
+        out = self.result_dir if self.result_dir else s.result_dir
+        saved = ""
+        if out and out != "NONE":
+            saved = save_result(result, abspath(out))
+        metrics = _metrics(result, capture)
+        meta = {"scanlab_method": method.name, "scanlab_capture": capture.root or "",
+                "scanlab_params": json.dumps(params, default=str),
+                "scanlab_seconds": round(seconds, 3),
+                "scanlab_metrics": json.dumps(metrics)}
+        obj = None
+        if self.import_result:
+            obj = importers.import_result(result, f"{method.name} result", capture=capture,
+                                          metadata=meta)
+            item = s.results.add()
+            item.object_name, item.method, item.folder = obj.name, method.name, saved
+            item.summary = (f"acc {metrics['accuracy_rel'] * 100:.2f} % diag, "
+                            f"{metrics['within_1pct'] * 100:.0f} % within 1 %"
+                            if "accuracy_rel" in metrics else f"{seconds:.1f} s")
+            s.results_index = len(s.results) - 1
+        s.status = f"{method.name}: {seconds:.1f} s"
+        self.report({"INFO"}, f"{method.name} finished in {seconds:.1f} s"
+                    + (f", imported {obj.name!r}" if obj else "")
+                    + (f", saved {saved}" if saved else ""))
+        return {"FINISHED"}
+
+    def execute(self, context):
+        try:
+            method, capture, params, _folder = self._setup(context)
+            t0 = time.perf_counter()
+            result = method.run(capture, params)
+            return self._finish_import(context, method, capture, params, result,
+                                       time.perf_counter() - t0)
+        except ScanLabError as err:
+            return report_error(self, err)
+
+    # --- modal: the method in a worker thread ---------------------------------------------
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            method, capture, params, _folder = self._setup(context)
+        except ScanLabError as err:
+            return report_error(self, err)
+        self._job = {"method": method, "capture": capture, "params": params,
+                     "fraction": 0.0, "message": "starting", "result": None, "error": None,
+                     "t0": time.perf_counter()}
+        self._cancel = threading.Event()
+        job = self._job
+
+        def progress(fraction, message=""):
+            job["fraction"], job["message"] = fraction, message
+
+        def work():
+            try:
+                job["result"] = method.run(capture, params, progress=progress,
+                                           cancelled=self._cancel.is_set)
+            except BaseException as err:  # noqa: BLE001 - handed to the main thread
+                job["error"] = err
+
+        self._thread = threading.Thread(target=work, name="scanlab-reconstruct", daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        status(context, None)
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC":
+            self._cancel.set()
+            self._thread.join()
+            self._end(context)
+            self.report({"WARNING"}, f"{job['method'].name} cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self._thread.is_alive():
+            context.window_manager.progress_update(int(100 * job["fraction"]))
+            status(context, f"ScanLab {job['method'].name}: {job['message']} "
+                            f"({100 * job['fraction']:.0f} %) - Esc to cancel")
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        err = job["error"]
+        if isinstance(err, CancelledError):
+            self.report({"WARNING"}, f"{job['method'].name} cancelled")
+            return {"CANCELLED"}
+        if isinstance(err, ScanLabError):
+            return report_error(self, err)
+        if err is not None:
+            raise err
+        try:
+            return self._finish_import(context, job["method"], job["capture"], job["params"],
+                                       job["result"], time.perf_counter() - job["t0"])
+        except ScanLabError as err2:
+            return report_error(self, err2)
+
+
+def make_operator():
+    """The SCANLAB_OT_reconstruct class with properties generated from the registry."""
+    ann = {
+        "method": bpy.props.EnumProperty(name="Method", items=properties.method_items),
+        "capture_dir": bpy.props.StringProperty(
+            name="Capture", subtype="DIR_PATH", description="Capture folder ('' = the panel's)"),
+        "result_dir": bpy.props.StringProperty(
+            name="Result folder", subtype="DIR_PATH",
+            description="Where to save the result ('' = the panel's, NONE = do not save)"),
+        "params": bpy.props.StringProperty(
+            name="Parameters", description="Method parameters as NAME=VALUE pairs"),
+        "use_panel_params": bpy.props.BoolProperty(
+            name="Panel values", default=True,
+            description="Start from the parameter values shown in the panel"),
+        "import_result": bpy.props.BoolProperty(
+            name="Import", default=True, description="Import the result into the scene"),
+    }
+    for name, p in shared_params().items():
+        ann[name] = properties.param_property(p)
+    return type("SCANLAB_OT_reconstruct", (_Base, bpy.types.Operator),
+                {"__annotations__": ann, "__doc__": _Base.bl_description})

@@ -1,0 +1,162 @@
+"""Operators headless (EXEC_DEFAULT): add_rig, capture, reconstruct, import_result; clean
+register / unregister of the development package."""
+
+import os
+
+import numpy as np
+import pytest
+
+import bpy
+
+import scanlab
+from scanlab.addon import assets, rigs
+from scanlab.addon.scene import reset_scene
+from scanlab.core import registry
+
+
+def registered_names():
+    return (sorted(n for n in dir(bpy.types) if n.upper().startswith("SCANLAB")),
+            sorted(dir(bpy.ops.scanlab)), hasattr(bpy.types.Scene, "scanlab"))
+
+
+@pytest.fixture(scope="module")
+def addon():
+    before = registered_names()
+    assert before == ([], [], False)
+    scanlab.register()
+    yield
+    scanlab.unregister()
+    assert registered_names() == before
+
+
+def test_register_twice_leaves_nothing():
+    before = registered_names()
+    for _ in range(2):
+        scanlab.register()
+        names = registered_names()
+        assert {"SCANLAB_OT_add_rig", "SCANLAB_OT_capture", "SCANLAB_OT_reconstruct",
+                "SCANLAB_OT_import_result", "SCANLAB_PT_main"} <= set(names[0])
+        assert {"add_rig", "capture", "reconstruct", "import_result"} <= set(names[1])
+        scanlab.unregister()
+        assert registered_names() == before
+
+
+@pytest.fixture(scope="module")
+def scene_with_object(addon):
+    reset_scene()
+    obj = assets.build_asset("demo")
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj
+
+
+def test_reconstruct_properties_from_registry(addon):
+    props = bpy.ops.scanlab.reconstruct.get_rna_type().properties
+    for m in registry.methods():
+        bpy.context.scene.scanlab.method = m.name  # a dynamic enum: every method is an item
+    ssd = registry.get("ssd") if "ssd" in [m.name for m in registry.methods()] else None
+    if ssd is not None:
+        assert "window" in props and props["window"].default == ssd.param("window").default
+    group = bpy.context.scene.scanlab.params
+    for m in registry.methods():
+        for p in m.params:
+            assert hasattr(group, f"{m.name}__{p.name}")
+
+
+def test_add_rig(scene_with_object):
+    assert bpy.ops.scanlab.add_rig(kind="stereo", settings="resolution_x=96 resolution_y=72 "
+                                   "samples=4") == {"FINISHED"}
+    root = rigs.find_rig(bpy.context.scene, "stereo")
+    assert root["scanlab_target"] == scene_with_object and root["resolution_x"] == 96
+    assert bpy.context.view_layer.objects.active == root
+
+
+def test_add_rig_errors(scene_with_object):
+    with pytest.raises(RuntimeError, match="has no setting 'views'"):
+        bpy.ops.scanlab.add_rig(kind="stereo", settings="views=3")
+    with pytest.raises(RuntimeError, match="no object 'Nope'"):
+        bpy.ops.scanlab.add_rig(kind="stereo", target="Nope")
+
+
+@pytest.fixture(scope="module")
+def captured(scene_with_object, tmp_path_factory):
+    bpy.ops.scanlab.add_rig(kind="stereo", target=scene_with_object.name,
+                            settings="resolution_x=128 resolution_y=96 samples=8")
+    folder = str(tmp_path_factory.mktemp("op") / "capture")
+    assert bpy.ops.scanlab.capture(directory=folder) == {"FINISHED"}
+    return folder
+
+
+def test_capture(captured):
+    assert os.path.isfile(os.path.join(captured, "capture.json"))
+    assert bpy.context.scene.scanlab.capture_dir == captured
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.scanlab.capture(directory=captured)
+    assert bpy.ops.scanlab.capture(directory=captured, overwrite=True) == {"FINISHED"}
+
+
+def test_capture_without_rig(addon):
+    scene = bpy.data.scenes.new("bare")
+    window_scene = bpy.context.window.scene if bpy.context.window else None
+    try:
+        with bpy.context.temp_override(scene=scene):
+            with pytest.raises(RuntimeError, match="no ScanLab rig"):
+                bpy.ops.scanlab.capture(directory="/nonexistent/never")
+    finally:
+        bpy.data.scenes.remove(scene)
+    del window_scene
+
+
+def _have_ssd():
+    return "ssd" in [m.name for m in registry.methods()]
+
+
+@pytest.mark.skipif(not _have_ssd(), reason="core/stereo has not registered 'ssd' yet")
+def test_reconstruct_and_import(captured, tmp_path):
+    s = bpy.context.scene.scanlab
+    n = len(s.results)
+    out = str(tmp_path / "result")
+    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir=out,
+                                       params="median=1") == {"FINISHED"}
+    assert len(s.results) == n + 1
+    obj = bpy.data.objects[s.results[-1].object_name]
+    assert obj.users_collection[0].name == "ScanLab Results" and len(obj.data.polygons) > 100
+    assert obj["scanlab_method"] == "ssd" and "accuracy" in obj["scanlab_metrics"]
+    assert {"result.ply", "depth.pfm", "disparity.pfm"} <= set(os.listdir(out))
+    # the result lies on the object, near the true surface
+    co = np.empty(len(obj.data.vertices) * 3, np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    from scanlab.core.capture import Capture
+    cap = Capture.load(captured)
+    lo, hi = cap.bounds
+    inside = np.all((co.reshape(-1, 3) > lo - 0.05 * cap.diagonal) &
+                    (co.reshape(-1, 3) < hi + 0.05 * cap.diagonal), axis=1)
+    assert inside.mean() > 0.95
+    assert bpy.ops.scanlab.import_result(filepath=os.path.join(out, "result.ply")) == \
+        {"FINISHED"}
+    assert bpy.ops.scanlab.import_result(filepath=os.path.join(out, "depth.pfm"),
+                                         capture_dir=captured) == {"FINISHED"}
+
+
+@pytest.mark.skipif(not _have_ssd(), reason="core/stereo has not registered 'ssd' yet")
+def test_reconstruct_errors(captured):
+    with pytest.raises(RuntimeError, match="no parameter 'nonsense'"):
+        bpy.ops.scanlab.reconstruct(method="ssd", params="nonsense=1", result_dir="NONE")
+    with pytest.raises(RuntimeError, match="not a capture folder|does not exist"):
+        bpy.ops.scanlab.reconstruct(method="ssd", capture_dir="/nonexistent/capture",
+                                    result_dir="NONE")
+
+
+def test_import_result_errors(addon, tmp_path):
+    with pytest.raises(RuntimeError, match="does not exist"):
+        bpy.ops.scanlab.import_result(filepath=str(tmp_path / "none.npz"))
+    (tmp_path / "x.obj").write_text("")
+    with pytest.raises(RuntimeError, match="cannot import .obj"):
+        bpy.ops.scanlab.import_result(filepath=str(tmp_path / "x.obj"))
+
+
+def test_undo_push_after_import(addon, tmp_path):
+    from scanlab.core.io.ply import write_ply
+    write_ply(tmp_path / "p.ply", np.eye(3))
+    assert "UNDO" in bpy.ops.scanlab.import_result.bl_options
+    assert bpy.ops.scanlab.import_result(filepath=str(tmp_path / "p.ply")) == {"FINISHED"}

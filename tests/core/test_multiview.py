@@ -1,0 +1,178 @@
+"""Volumetric multi-view methods on synthetic ray-cast captures (no Blender).
+
+Scenes: a textured unit sphere, and the same sphere with a spherical pit (radius 0.5 at
+(0, 0, 1.1): a dish 0.29 deep that no silhouette shows). Cameras: 12 at 40 degrees elevation
+and 12 at -25 degrees, distance 4, 160x120 pixels (a pixel is about one voxel at 96^3).
+Tolerances are stated with each check; they sit above the figures measured when written.
+"""
+
+import numpy as np
+import pytest
+
+from scanlab.core import registry
+from scanlab.core.errors import CaptureError, InputError, MemoryLimitError
+from scanlab.core.metrics import accuracy_completeness
+from scanlab.core.multiview import grid_mesh
+from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture
+
+RINGS = ((12, 40.0), (12, -25.0))
+
+
+@pytest.fixture(scope="module")
+def pit():
+    scene = SpherePit(pit_radius=0.5)
+    return scene, synthetic_capture(scene, rings=RINGS)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    scene = SpherePit()
+    return scene, synthetic_capture(scene, rings=RINGS)
+
+
+def _run(name, capture, **overrides):
+    m = registry.get(name)
+    return m.run(capture, m.resolve(overrides))
+
+
+def _sdf_grid(scene, grid):
+    allc = grid.centers(np.ones_like(grid.occupancy))
+    return scene.sdf(allc).reshape(grid.occupancy.shape)
+
+
+@pytest.fixture(scope="module")
+def pit_hull(pit):
+    return _run("visual_hull", pit[1], resolution=96)
+
+
+def test_registered():
+    names = {m.name for m in registry.methods(family="multiview")}
+    assert {"visual_hull", "voxel_coloring", "space_carving"} <= names
+    for kind in ("turntable", "ring"):
+        params = {p.name: p for p in registry.rig(kind)["params"]}
+        assert params["views"].default == 24
+        assert "elevation_deg" in params and "distance" in params
+    assert "rings" in {p.name for p in registry.rig("ring")["params"]}
+    assert registry.get("space_carving").param("threshold").default > 0
+
+
+def test_visual_hull_contains_the_object(pit, pit_hull):
+    scene, cap = pit
+    g = pit_hull
+    sd = _sdf_grid(scene, g)
+    # every voxel whose centre is inside the object, and every voxel the surface passes
+    # through (|sdf| <= half a voxel), is kept: none may be missing
+    assert not np.any((sd <= 0) & ~g.occupancy)
+    assert not np.any((np.abs(sd) <= 0.5 * g.voxel_size) & ~g.occupancy)
+    # the pit stays filled: the voxel above the dish bottom at the pit axis is occupied
+    i, j, k = np.round((np.array([0.0, 0.0, 0.75]) - g.origin) / g.voxel_size).astype(int)
+    assert sd[i, j, k] > 0.1 and g.occupancy[i, j, k]
+    # and bounded: nothing farther outside than the filled pit (measured 0.39 m)
+    assert sd[g.occupancy].max() < 0.45
+    assert g.colors is not None and g.colors[g.extras["surface"]].max() > 0.2
+
+
+def test_visual_hull_accuracy(pit, pit_hull):
+    _, cap = pit
+    r = accuracy_completeness(pit_hull.surface_points().points, cap.surface_points(),
+                              cap.diagonal)
+    # measured: accuracy 0.95 % of the diagonal, completeness 0.935 at 96^3
+    assert r["accuracy_rel"] < 0.015
+    assert r["completeness"] > 0.85
+
+
+def test_visual_hull_classic_is_inside_conservative(pit, pit_hull):
+    g2 = _run("visual_hull", pit[1], resolution=96, conservative=False, colors=False)
+    assert not np.any(g2.occupancy & ~pit_hull.occupancy)
+    assert g2.occupancy.sum() < pit_hull.occupancy.sum()
+
+
+def test_space_carving_photo_hull_on_sphere(sphere):
+    scene, cap = sphere
+    vh = _run("visual_hull", cap, resolution=64, colors=False)
+    g = _run("space_carving", cap, resolution=64, threshold=0.1)
+    assert g.occupancy.shape == vh.occupancy.shape
+    # the photo hull is contained in the visual hull
+    assert not np.any(g.occupancy & ~vh.occupancy)
+    sd = _sdf_grid(scene, g)
+    # voxels whose centre is inside by 0.5 to 2 voxels: measured 0.02 % carved (voxels the
+    # surface cuts, centre within half a voxel inside, are carved at 19 %: discretisation)
+    band = (sd <= -0.5 * g.voxel_size) & (sd > -2 * g.voxel_size)
+    carved = np.mean(~g.occupancy[band])
+    assert carved < 0.01, f"{carved:.2%} of the true-surface voxels were carved"
+    assert g.extras["carved"][-1] == 0 or g.extras["passes"] == 10
+    r = accuracy_completeness(g.surface_points().points, cap.surface_points(), cap.diagonal)
+    # measured: accuracy 0.96 % of the diagonal, completeness 0.975 at 1 %
+    assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.9
+
+
+def test_voxel_coloring_ring_above():
+    scene = SpherePit(pit_radius=0.5)
+    cap = synthetic_capture(scene, rings=((16, 45.0),))
+    g = _run("voxel_coloring", cap, resolution=96, threshold=0.1)
+    vh = _run("visual_hull", cap, resolution=96, colors=False)
+    assert not np.any(g.occupancy & ~vh.occupancy)
+    pts = g.centers()
+    r = accuracy_completeness(pts, cap.surface_points(), cap.diagonal)
+    # measured: 90 % of the coloured voxels within 1.5 % of the diagonal (1.1-1.5 %)
+    assert r["accuracy_rel"] < 0.02
+    assert r["points"] > 5000
+    # colours: compare with the shaded albedo at the nearest true surface point
+    from scipy.spatial import cKDTree
+    surf = cap.surface_points()
+    _, idx = cKDTree(surf).query(pts)
+    near = surf[idx]
+    n = near / np.linalg.norm(near, axis=1, keepdims=True)
+    l = np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85])
+    truth = scene.albedo(near) * (0.5 + 0.5 * np.maximum(0, n @ l))[:, None]
+    err = np.abs(g.colors[g.occupancy] - truth).mean(axis=1)
+    outer = np.linalg.norm(near - np.array(scene.pit_center), axis=1) > scene.pit_radius + 0.05
+    assert np.median(err[outer]) < 0.05
+
+
+def test_voxel_coloring_refuses_cameras_all_around(sphere):
+    with pytest.raises(InputError, match="convex hull"):
+        _run("voxel_coloring", sphere[1], resolution=24)
+
+
+def test_mesh_of_the_hull(sphere):
+    scene, cap = sphere
+    g = _run("visual_hull", cap, resolution=48, mesh=True)
+    mesh = g.extras["mesh"]
+    assert len(mesh.faces) > 1000 and mesh.colors.shape == (len(mesh.vertices), 3)
+    d = scene.sdf(mesh.vertices)
+    assert np.quantile(np.abs(d), 0.9) < 2 * g.voxel_size
+    c = mesh.vertices.mean(axis=0)
+    out = np.einsum("ij,ij->i", mesh.normals, mesh.vertices - c)
+    assert np.mean(out > 0) > 0.95  # normals point outward
+
+
+def test_errors(sphere, monkeypatch):
+    _, cap = sphere
+    from scanlab.core.capture import Capture
+    one = Capture("ring", cap.cameras[:1], cap.frames[:1], ground_truth=cap.ground_truth,
+                  object=cap.object, arrays=cap._arrays)
+    with pytest.raises(InputError, match="at least 2 views"):
+        _run("visual_hull", one)
+    nobounds = Capture("ring", cap.cameras, cap.frames, ground_truth=cap.ground_truth,
+                       arrays=cap._arrays)
+    with pytest.raises(CaptureError, match="bounds"):
+        _run("visual_hull", nobounds)
+    arrays = dict(cap._arrays)
+    name = cap.cameras[3].name
+    arrays[f"ground_truth/{name}_mask.png"] = np.zeros((120, 160), np.float32)
+    empty = Capture("ring", cap.cameras, cap.frames, ground_truth=cap.ground_truth,
+                    object=cap.object, arrays=arrays)
+    with pytest.raises(InputError, match=f"silhouette of camera '{name}' is empty"):
+        _run("visual_hull", empty)
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "1")
+    with pytest.raises(MemoryLimitError, match="lower the resolution"):
+        _run("visual_hull", cap, resolution=512)
+
+
+def test_background_silhouettes_match_masks(sphere):
+    _, cap = sphere
+    from scanlab.core.multiview.views import load_views
+    a = load_views(cap, "mask", need_images=False)
+    b = load_views(cap, "background", background_threshold=0.02, need_images=False)
+    assert np.mean(a.masks != b.masks) < 0.001
