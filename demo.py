@@ -15,7 +15,8 @@ from .core import registry
 from .core.capture import Capture
 from .core.io.atomic import atomic_folder
 from .core.progress import report as _report, subrange
-from .report import colorize, error_image, save_figure, write_report
+from .core.errors import ScanLabError
+from .report import colorize, error_image, normals_image, save_figure, splat, write_report
 
 DEMO_ASSET = "demo"
 
@@ -90,7 +91,92 @@ def _stereo_section(folder, progress, quick):
     return {"title": "Two-view stereo", "text": text, "figures": figures, "table": rows}
 
 
-SECTIONS = [_stereo_section]
+def _result_picture(result, cap):
+    """A picture of any result, seen from the capture's reference camera."""
+    ref = cap.camera()
+    if result.kind == "depth":
+        return colorize(result.depth)
+    if result.kind == "normals":
+        return normals_image(result.normals, result.mask)
+    if result.kind == "voxels":
+        pc = result.surface_points()
+        return splat(pc.points, ref, pc.colors)
+    if result.kind == "cameras":
+        return splat(result.points.points, ref, result.points.colors)
+    return splat(result.points, ref, getattr(result, "colors", None))
+
+
+def _rig_section(folder, progress, quick, kind, asset, settings, title, text, methods=None):
+    """Capture ``asset`` with a rig of ``kind`` and run every method that fits it."""
+    from . import api
+    from .addon import scene, rigs, assets
+    from .addon.capture import capture_rig
+
+    names = methods or [m.name for m in registry.methods(rig=kind)]
+    scene.reset_scene()
+    target = assets.build_asset(asset)
+    root = rigs.add_rig(kind, target, **api._rig_settings(kind, settings=settings))
+    t0 = time.perf_counter()
+    cap_dir = os.path.join(folder, kind, "capture")
+    capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.5))
+    t_capture = time.perf_counter() - t0
+    cap = Capture.load(cap_dir)
+    figures = [(f"{kind}: a captured frame ({len(cap.frames)} frames)",
+                save_figure(folder, f"{kind}_frame", cap.image(0), linear=True))]
+    rows = []
+    for i, name in enumerate(names):
+        m = registry.get(name)
+        sub = subrange(progress, 0.5 + 0.5 * i / len(names), 0.5 + 0.5 * (i + 1) / len(names))
+        out = os.path.join(folder, kind, name)
+        os.makedirs(out, exist_ok=True)
+        try:
+            summary = api._run_and_save(cap, m, m.resolve({}), out, sub, None,
+                                        {"capture_s": round(t_capture, 3)})
+        except ScanLabError as err:
+            rows.append({"method": name, "result": f"not run: {err}"})
+            continue
+        res, met = summary["result"], summary["metrics"]
+        figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
+        surf = met.get("surface", {})
+        row = {"method": name, "result": res.kind,
+               "accuracy (% diag)": 100 * surf.get("accuracy_rel", float("nan")),
+               "completeness at 1 % (%)": 100 * surf.get("completeness", float("nan"))}
+        if "normals" in met:
+            row["mean normal error (deg)"] = met["normals"]["mean_angle_deg"]
+        row["time (s)"] = met["timings"]["reconstruction_s"]
+        rows.append(row)
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    rows = [{k: r.get(k, "") for k in keys} for r in rows]
+    text = f"{text} Capture: {len(cap.frames)} frames in {t_capture:.1f} s."
+    return {"title": title, "text": text, "figures": figures, "table": rows}
+
+
+#: (rig kind, asset, rig settings, title, text) of the sections after stereo; a section runs
+#: when its rig has a Blender builder and methods.
+RIG_SECTIONS = [
+    ("turntable", "cup", {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
+     "Volumetric multi-view: turntable", "A textured cup on a turntable; voxel methods."),
+    ("light_dome", "sphere", {"resolution_x": 128, "resolution_y": 128, "samples": 1},
+     "Photometric stereo: light dome", "One camera, a dome of distant lights."),
+    ("orbit", DEMO_ASSET, {"frames": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
+     "Structure from motion: orbit", "One camera orbiting the demo object; the true poses are "
+     "ground truth only."),
+]
+
+
+def _sections():
+    from .addon import rigs
+    out = [_stereo_section]
+    buildable = set(rigs.builder_kinds())
+    for kind, asset, settings, title, text in RIG_SECTIONS:
+        if kind in buildable and registry.methods(rig=kind):
+            declared = {p.name for p in registry.rig(kind)["params"]}
+            kept = {k: v for k, v in settings.items() if k in declared}
+            out.append(lambda folder, progress, quick, a=(kind, asset, kept, title, text):
+                       _rig_section(folder, progress, quick, *a))
+    return out
 
 
 def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
@@ -99,9 +185,11 @@ def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
     t0 = time.perf_counter()
     with atomic_folder(out, overwrite=overwrite, what="demo folder") as tmp:
         sections = []
-        for i, fn in enumerate(SECTIONS):
-            sections.append(fn(tmp, subrange(progress, i / len(SECTIONS), (i + 1) / len(SECTIONS)), quick))
-        _save_blend(os.path.join(tmp, "scene.blend"))
+        fns = _sections() if not quick else [_stereo_section]
+        for i, fn in enumerate(fns):
+            sections.append(fn(tmp, subrange(progress, i / len(fns), (i + 1) / len(fns)), quick))
+            if i == 0:  # the main job's scene: the stereo rig and its imported result
+                _save_blend(os.path.join(tmp, "scene.blend"))
         write_report(os.path.join(tmp, "report.html"), "ScanLab demo", sections,
                      intro=f"The built-in demo scene captured and reconstructed by ScanLab in "
                            f"{time.perf_counter() - t0:.0f} s on this machine. Ground truth "

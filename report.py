@@ -92,3 +92,58 @@ def write_report(path, title, sections, intro=""):
     from .core.io.atomic import atomic_write_bytes
     atomic_write_bytes(path, "\n".join(parts).encode("utf-8"))
     return path
+
+
+def splat(points, camera, colors=None, radius=1):
+    """A picture of a point set seen by ``camera``: nearest point per pixel (z-buffer).
+
+    Parameters
+    ----------
+    points : (N, 3) world points
+    camera : core.camera.Camera
+    colors : (N, 3) in [0, 1], optional
+        Default: shaded by depth (near bright).
+    radius : int
+        Each point covers a (2 radius + 1)^2 block, so sparse results stay visible.
+
+    Returns
+    -------
+    (H, W, 3) float32 image, white background.
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    h, w = camera.height, camera.width
+    img = np.ones((h, w, 3), np.float32)
+    if len(pts) == 0:
+        return img
+    uv, z = camera.project(pts)
+    ok = np.all(np.isfinite(uv), axis=1) & (z > 0)
+    uv, z = uv[ok], z[ok]
+    if colors is None:
+        zn = (z - z.min()) / max(np.ptp(z), 1e-12)
+        cols = np.repeat((0.85 - 0.7 * zn)[:, None], 3, axis=1).astype(np.float32)
+    else:
+        cols = np.asarray(colors, np.float32).reshape(-1, 3)[ok]
+    ui, vi = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
+    zbuf = np.full(h * w, np.inf)
+    owner = np.full(h * w, -1, np.int64)
+    for du in range(-radius, radius + 1):
+        for dv in range(-radius, radius + 1):
+            u, v = ui + du, vi + dv
+            inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            idx = v[inside] * w + u[inside]
+            zi = z[inside]
+            np.minimum.at(zbuf, idx, zi)
+            win = zbuf[idx] == zi
+            owner[idx[win]] = np.flatnonzero(inside)[win]
+    have = owner >= 0
+    img.reshape(-1, 3)[have] = cols[owner[have]]
+    return img
+
+
+def normals_image(normals, mask=None):
+    """(H, W, 3) unit normals -> RGB picture (n + 1) / 2, white outside ``mask``."""
+    n = np.asarray(normals, np.float32)
+    img = np.clip((n + 1.0) / 2.0, 0, 1)
+    if mask is not None:
+        img[~mask] = 1.0
+    return img
