@@ -1,13 +1,14 @@
 """Everything that touches bpy, except the operator classes (in ``operators/``).
 
-:func:`register` and :func:`unregister` mirror each other exactly: properties, then operators,
-then panels; undone in the reverse order.
+:func:`register` and :func:`unregister` mirror each other exactly: preferences, properties,
+operators, then panels; undone in the reverse order.
 """
 
 
 def register():
     from .. import operators
-    from . import panels, properties
+    from . import panels, preferences, properties
+    preferences.register()
     properties.register()
     operators.register()
     panels.register()
@@ -15,7 +16,8 @@ def register():
 
 def unregister():
     from .. import operators
-    from . import panels, properties
+    from . import panels, preferences, properties
     panels.unregister()
     operators.unregister()
     properties.unregister()
+    preferences.unregister()

@@ -11,10 +11,8 @@ capture leaves nothing.
 
 import os
 import shutil
-import signal
 import sys
 import tempfile
-import threading
 import time
 
 import bpy
@@ -26,6 +24,7 @@ from ..core.errors import FileFormatError, InputError
 from ..core.progress import check_cancelled, report
 from . import rigs
 from .convert import camera_from_blender, light_to_dict
+from .signals import defer_sigint
 
 #: Points sampled on the true surface for accuracy / completeness metrics.
 SURFACE_POINTS = 100_000
@@ -113,38 +112,9 @@ def read_exr_rgb(path):
     return np.ascontiguousarray(np.repeat(img[:, :, :1], 3, axis=2))
 
 
-class _SigintDuringRender:
-    """Ctrl-C during a render: Blender catches the KeyboardInterrupt raised inside Cycles, ends
-    the render early and writes the partial image. Note it and raise it again afterwards, so a
-    Ctrl-C stops the capture (and the atomic writer leaves nothing) instead of being lost."""
-
-    def __init__(self):
-        self.hit = False
-        self.prev = None
-
-    def _handler(self, signum, frame):
-        self.hit = True
-        raise KeyboardInterrupt  # ends the Cycles render quickly
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            prev = signal.getsignal(signal.SIGINT)
-            if callable(prev):  # not when Ctrl-C is ignored or handled outside Python
-                self.prev = prev
-                signal.signal(signal.SIGINT, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        if self.prev is not None:
-            signal.signal(signal.SIGINT, self.prev)
-        if self.hit:
-            raise KeyboardInterrupt("interrupted during a render")
-        return False
-
-
 def _render(scene, path):
     scene.render.filepath = path
-    with _SigintDuringRender():
+    with defer_sigint():
         bpy.ops.render.render(write_still=True, scene=scene.name)
     if not os.path.isfile(path):
         raise FileFormatError(f"Cycles did not write {path}")
@@ -312,6 +282,11 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
                     w.add_camera(camera_from_blender(static[cam_name], scene, cam_name))
             w.lights = [light_to_dict(light) for light in rigs.rig_lights(root)]
             _setup_images(scene, state, settings)
+            cy = scene.cycles
+            w.meta.update(resolution=[scene.render.resolution_x, scene.render.resolution_y],
+                          filter_width=round(float(cy.filter_width), 4),
+                          max_bounces=int(cy.max_bounces), adaptive_sampling=False,
+                          view_transform="Standard", image_format=image_format)
             t_img = time.perf_counter()
             for i, fr in enumerate(frames):
                 check_cancelled(cancelled)

@@ -258,7 +258,7 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
 
 
 def import_camera(camera, collection=RESULTS_COLLECTION, parent=None):
-    """A Blender camera object that renders ``camera`` (the scene's resolution is left as it was)."""
+    """A Blender camera object that renders ``camera`` (the scene's resolution is kept)."""
     from .convert import camera_to_blender
 
     scene = bpy.context.scene

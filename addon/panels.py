@@ -1,6 +1,7 @@
 """The N-panel "ScanLab" in the 3D view: Rig, Capture, Reconstruct, Results."""
 
 import json
+import os
 
 import bpy
 
@@ -24,6 +25,26 @@ class SCANLAB_PT_main(_Panel, bpy.types.Panel):
             self.layout.label(text=s.status, icon="INFO")
 
 
+PRESETS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           "assets", "presets", "add_rig")
+#: Where users' own rig presets go (Blender's preset folders), beside the bundled ones.
+PRESET_SUBDIR = "scanlab/add_rig"
+
+
+class SCANLAB_MT_rig_presets(bpy.types.Menu):
+    """Rig presets: each runs scanlab.add_rig with its kind and settings."""
+
+    bl_label = "Rig Presets"
+    bl_idname = "SCANLAB_MT_rig_presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_operator = "script.execute_preset"
+
+    def draw(self, context):
+        self.path_menu([PRESETS_DIR, *bpy.utils.preset_paths(PRESET_SUBDIR)],
+                       self.preset_operator, props_default={"menu_idname": self.bl_idname},
+                       filter_ext=lambda ext: ext.lower() == ".py")
+
+
 class SCANLAB_PT_rig(_Panel, bpy.types.Panel):
     bl_label = "Rig"
     bl_parent_id = "SCANLAB_PT_main"
@@ -35,6 +56,7 @@ class SCANLAB_PT_rig(_Panel, bpy.types.Panel):
         row.prop(s, "rig_kind", text="")
         op = row.operator("scanlab.add_rig", text="Add", icon="ADD")
         op.kind = s.rig_kind
+        layout.menu("SCANLAB_MT_rig_presets", icon="PRESET")
         root = rigs.find_rig(context.scene)
         if root is None:
             layout.label(text="Select the object to scan, then Add")
@@ -119,13 +141,19 @@ class SCANLAB_PT_results(_Panel, bpy.types.Panel):
                 col = layout.column(align=True)
                 for k, v in metrics.items():
                     col.label(text=f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
+            row = layout.row(align=True)
+            for fmt in ("PLY", "OBJ", "GLB"):
+                op = row.operator("scanlab.export_result", text=f"Export {fmt}")
+                op.format, op.object = fmt, item.object_name
+                op.filepath = bpy.path.native_pathsep(
+                    f"{item.folder or '//'}/{item.object_name}".replace(" ", "_"))
             if item.folder:
                 for fname in ("disparity.pfm", "depth.pfm", "normals.exr"):
                     op = layout.operator("scanlab.open_image", text=f"Open {fname}")
                     op.filepath = bpy.path.native_pathsep(f"{item.folder}/{fname}")
 
 
-CLASSES = (SCANLAB_PT_main, SCANLAB_PT_rig, SCANLAB_PT_capture, SCANLAB_PT_reconstruct,
+CLASSES = (SCANLAB_MT_rig_presets, SCANLAB_PT_main, SCANLAB_PT_rig, SCANLAB_PT_capture, SCANLAB_PT_reconstruct,
            SCANLAB_UL_results, SCANLAB_PT_results)
 
 

@@ -5,6 +5,7 @@ import os
 import bpy
 
 from ..core.errors import InputError
+from .signals import defer_sigint
 
 #: Mesh file types and the Blender importer used for each (default axes, as the importer has them).
 MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".glb", ".gltf")
@@ -20,7 +21,8 @@ def reset_scene():
     -------
     bpy.types.Scene
     """
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    with defer_sigint():  # a Ctrl-C while Blender loads its scripts would print a traceback
+        bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"

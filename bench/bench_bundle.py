@@ -23,7 +23,7 @@ from scanlab.core.sfm.synthetic import observations, orbit_scene  # noqa: E402
 
 def ladybug_like(seed=0):
     """A synthetic problem of Ladybug-49's size: 49 cameras, 7776 points."""
-    sc = orbit_scene(frames=49, points=9000, noise_px=0.5, width=1024, height=768,
+    sc = orbit_scene(frames=49, points=16000, noise_px=0.5, width=1024, height=768,
                      focal_px=500.0, arc_deg=120.0, seed=seed, min_cos=0.35)
     keep = np.argsort(-np.isfinite(sc.uv[..., 0]).sum(0))[:7776]
     sc.points, sc.uv = sc.points[keep], sc.uv[:, keep]

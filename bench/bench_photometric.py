@@ -61,7 +61,6 @@ def bench_lambertian():
 
 
 def bench_integrate():
-    from scipy.sparse.linalg import spsolve  # noqa: F401
     from scanlab.core.photometric import synthetic as S
     from scanlab.core.photometric.integrate import align_depth, integrate_normals
 
@@ -85,7 +84,8 @@ def bench_integrate():
             za = align_depth(z, depth, mask, cam.model == "perspective")
             e = np.abs(za - depth)[mask]
             _row(f"scanlab {method:<18} {label}", t,
-                 f"max {100 * e.max() / unit:.4f} %, rms {100 * np.sqrt(np.mean(e ** 2)) / unit:.4f} "
+                 f"max {100 * e.max() / unit:.4f} %, "
+                 f"rms {100 * np.sqrt(np.mean(e ** 2)) / unit:.4f} "
                  f"% {what} ({int(mask.sum())} px)")
     _spsolve_baseline()
 
@@ -102,7 +102,8 @@ def _spsolve_baseline():
     w = np.ones(len(a))
     diag = np.bincount(a, w, N) + np.bincount(b, w, N) + 1e-9
     A = sp.csc_matrix((np.concatenate([-w, -w, diag]),
-                       (np.concatenate([a, b, np.arange(N)]), np.concatenate([b, a, np.arange(N)]))),
+                       (np.concatenate([a, b, np.arange(N)]),
+                        np.concatenate([b, a, np.arange(N)]))),
                       shape=(N, N))
     r = np.random.default_rng(0).standard_normal(N)
     r -= r.mean()

@@ -104,3 +104,58 @@ register_rig("ring", "N inward-looking cameras on one or more rings, or spread o
     Param("layout", str, "rings", "rings, or a hemisphere band (Fibonacci spiral, equal area "
           "per camera)", choices=("rings", "hemisphere")),
 ))
+
+# --- active scanning rigs (core/active) -------------------------------------------------------
+register_rig("structured_light", "one camera and a pinhole projector (a spot light with an "
+             "image texture) showing Gray codes with inverses and phase-shifted sinusoids",
+             COMMON + (
+    Param("projector_width", int, 256, "projector columns (pixels)", min=8, max=4096),
+    Param("projector_height", int, 192, "projector rows (pixels)", min=8, max=4096),
+    Param("rows", bool, False, "also project the Gray code of the projector rows"),
+    Param("phase_shifts", int, 4, "phase-shifted sinusoids along the columns (0 = none, else "
+          ">= 3)", min=0, max=64),
+    Param("period", float, 16.0, "sinusoid period (projector pixels)", min=2.0, max=4096.0),
+    Param("projector_angle_deg", float, 15.0, "angle between camera and projector seen from "
+          "the object (the triangulation baseline)", min=2.0, max=60.0),
+    Param("projector_strength", float, 40.0, "spot light power (W)", min=0.0, max=1e7),
+))
+
+register_rig("laser_sheet", "one camera and a laser sheet (a point light emitting a thin plane) "
+             "swept across the object, with desk and back-wall reference planes", COMMON + (
+    Param("steps", int, 40, "sweep positions (one frame each)", min=1, max=5000),
+    Param("sweep", str, "rotate", "rotate the sheet about the laser's vertical axis, or "
+          "translate it along its normal", choices=("rotate", "translate")),
+    Param("sweep_fraction", float, 1.1, "swept range as a fraction of the object's width",
+          min=0.05, max=10.0),
+    Param("sheet_width_px", float, 0.7, "Gaussian standard deviation of the sheet at the "
+          "object, in camera pixels", min=0.05, max=20.0),
+    Param("laser_angle_deg", float, 30.0, "angle between camera and laser seen from the object",
+          min=2.0, max=80.0),
+    Param("laser_strength", float, 20.0, "laser (point light) power (W)", min=0.0, max=1e7),
+    Param("reference_planes", bool, True, "add a desk under and a wall behind the object (the "
+          "calibrate mode needs them)"),
+))
+
+register_rig("shadow", "Bouguet-Perona desk scanner: one camera, a point lamp, a stick "
+             "(invisible to the camera) whose shadow sweeps the object, desk and back wall",
+             COMMON + (
+    Param("steps", int, 100, "stick positions (one frame each)", min=2, max=5000),
+    Param("lamp_radius", float, 0.01, "lamp radius as a fraction of its distance (soft shadow "
+          "edge, needed for sub-frame interpolation)", min=0.0, max=0.2),
+    Param("lamp_strength", float, 60.0, "lamp power (W)", min=0.0, max=1e7),
+))
+
+register_rig("tof", "a time-of-flight camera: one camera with a co-located emitter; the ranges "
+             "come from the ground-truth depth and the method's noise model", COMMON + (
+    Param("emitter_strength", float, 20.0, "co-located point emitter power (W)", min=0.0,
+          max=1e7),
+))
+
+register_rig("spacetime", "two cameras and a projector between them showing T random patterns "
+             "(spacetime stereo)", COMMON + (
+    Param("patterns", int, 16, "random patterns (frames per camera)", min=1, max=1000),
+    Param("block", int, 2, "pattern block size (projector pixels)", min=1, max=64),
+    Param("baseline", float, 0.0, "camera baseline (metres); 0 = 1/5 of the camera distance",
+          min=0.0, max=100.0),
+    Param("projector_strength", float, 40.0, "projector power (W)", min=0.0, max=1e7),
+))

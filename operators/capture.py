@@ -5,9 +5,11 @@ frame per timer tick, shows progress in the status bar and stops cleanly on Esc 
 left, scene restored).
 """
 
+import os
+
 import bpy
 
-from ..addon import capture as cap_mod, rigs
+from ..addon import capture as cap_mod, preferences, rigs
 from ..core.errors import CancelledError, ScanLabError
 from .common import abspath, report_error, status
 
@@ -33,7 +35,12 @@ class SCANLAB_OT_capture(bpy.types.Operator):
         if root is None:
             raise ScanLabError("the scene has no ScanLab rig; add one (scanlab.add_rig) first")
         s = context.scene.scanlab
-        folder = abspath(self.directory or s.capture_dir)
+        prefs = preferences.get(context)
+        folder = self.directory or s.capture_dir or \
+            (os.path.join(prefs.capture_root, "capture") if prefs and prefs.capture_root else "")
+        if not folder:
+            raise ScanLabError("choose a capture folder (directory=... or the panel's folder)")
+        folder = abspath(folder)
         overwrite = self.overwrite or (not self.directory and s.overwrite)
         return root, folder, overwrite
 
@@ -45,7 +52,8 @@ class SCANLAB_OT_capture(bpy.types.Operator):
     def execute(self, context):
         try:
             root, folder, overwrite = self._prepare(context)
-            folder = cap_mod.capture_rig(root, folder, overwrite=overwrite)
+            with preferences.applied(context):
+                folder = cap_mod.capture_rig(root, folder, overwrite=overwrite)
         except ScanLabError as err:
             return report_error(self, err)
         self._done(context, folder)

@@ -17,7 +17,7 @@ import time
 
 import bpy
 
-from ..addon import importers, properties
+from ..addon import importers, preferences, properties
 from ..core import registry
 from ..core.capture import Capture
 from ..core.errors import CancelledError, ScanLabError
@@ -134,7 +134,8 @@ class _Base:
         try:
             method, capture, params, _folder = self._setup(context)
             t0 = time.perf_counter()
-            result = method.run(capture, params)
+            with preferences.applied(context):
+                result = method.run(capture, params)
             return self._finish_import(context, method, capture, params, result,
                                        time.perf_counter() - t0)
         except ScanLabError as err:

@@ -104,4 +104,76 @@ class SCANLAB_OT_open_image(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (SCANLAB_OT_import_result, SCANLAB_OT_open_image)
+_EXPORT_EXT = {"PLY": ".ply", "OBJ": ".obj", "GLB": ".glb"}
+
+
+def _result_object(context, name):
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise ScanLabError(f"there is no object {name!r} to export")
+        return obj
+    s = context.scene.scanlab
+    if 0 <= s.results_index < len(s.results):
+        obj = bpy.data.objects.get(s.results[s.results_index].object_name)
+        if obj is not None:
+            return obj
+    obj = context.active_object
+    if obj is None or obj.type != "MESH":
+        raise ScanLabError("select a result to export (or pass object=NAME)")
+    return obj
+
+
+class SCANLAB_OT_export_result(bpy.types.Operator):
+    """Export a result object with Blender's own exporter (PLY, OBJ or glTF binary)"""
+
+    bl_idname = "scanlab.export_result"
+    bl_label = "Export Result"
+
+    filepath: bpy.props.StringProperty(name="File", subtype="FILE_PATH")
+    format: bpy.props.EnumProperty(name="Format", items=[
+        ("PLY", "PLY", "Stanford PLY with vertex colours"),
+        ("OBJ", "OBJ", "Wavefront OBJ"),
+        ("GLB", "glTF", "glTF 2.0 binary")], default="PLY")
+    object: bpy.props.StringProperty(name="Object", description="Result object ('' = the "
+                                     "selected result)")
+
+    def execute(self, context):
+        try:
+            obj = _result_object(context, self.object)
+            if not self.filepath:
+                raise ScanLabError("choose a file to export to (filepath=...)")
+            path = abspath(self.filepath)
+            if os.path.splitext(path)[1].lower() != _EXPORT_EXT[self.format]:
+                path += _EXPORT_EXT[self.format]
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            # voxels are cubes only through their modifier; points are the mesh itself
+            modifiers = "voxel_size" in obj.keys()
+            with context.temp_override(active_object=obj, object=obj, selected_objects=[obj],
+                                       selected_editable_objects=[obj]):
+                selected = [o for o in context.view_layer.objects if o.select_get()]
+                for o in selected:
+                    o.select_set(False)
+                obj.select_set(True)
+                try:
+                    if self.format == "PLY":
+                        bpy.ops.wm.ply_export(filepath=path, export_selected_objects=True,
+                                              apply_modifiers=modifiers, export_colors="LINEAR",
+                                              check_existing=False)
+                    elif self.format == "OBJ":
+                        bpy.ops.wm.obj_export(filepath=path, export_selected_objects=True,
+                                              apply_modifiers=modifiers, check_existing=False)
+                    else:
+                        bpy.ops.export_scene.gltf(filepath=path, use_selection=True,
+                                                  export_apply=modifiers, export_format="GLB")
+                finally:
+                    obj.select_set(False)
+                    for o in selected:
+                        o.select_set(True)
+        except ScanLabError as err:
+            return report_error(self, err)
+        self.report({"INFO"}, f"exported {obj.name!r} to {path}")
+        return {"FINISHED"}
+
+
+CLASSES = (SCANLAB_OT_import_result, SCANLAB_OT_open_image, SCANLAB_OT_export_result)

@@ -2,7 +2,8 @@
 
 import bpy
 
-from ..addon import properties, rigs
+from ..addon import preferences, properties, rigs
+from ..core import registry
 from ..core.errors import ScanLabError
 from .common import parse_assignments, report_error
 
@@ -34,7 +35,7 @@ class SCANLAB_OT_add_rig(bpy.types.Operator):
 
     bl_idname = "scanlab.add_rig"
     bl_label = "Add Rig"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER", "UNDO", "PRESET"}  # Blender's operator presets in the redo panel
 
     kind: bpy.props.EnumProperty(name="Kind", items=properties.rig_items)
     target: bpy.props.StringProperty(name="Target", description="Object to scan ('' = the "
@@ -46,9 +47,13 @@ class SCANLAB_OT_add_rig(bpy.types.Operator):
 
     def execute(self, context):
         try:
+            settings = parse_assignments(self.settings, "settings")
+            prefs = preferences.get(context)
+            if prefs is not None and "samples" not in settings and \
+                    any(p.name == "samples" for p in registry.rig(self.kind)["params"]):
+                settings["samples"] = prefs.default_samples
             root = rigs.add_rig(self.kind, _target(context, self.target),
-                                ground_truth=self.ground_truth, scene=context.scene,
-                                **parse_assignments(self.settings, "settings"))
+                                ground_truth=self.ground_truth, scene=context.scene, **settings)
         except ScanLabError as err:
             return report_error(self, err)
         for o in context.view_layer.objects:

@@ -212,7 +212,7 @@ def capture_camera_names(root, frames):
 
 
 def _remove_objects(objs):
-    """Delete objects and the camera / light data only they used."""
+    """Delete objects and the camera / light / mesh data only they used."""
     for obj in objs:
         if obj.name not in bpy.data.objects:
             continue
@@ -223,6 +223,8 @@ def _remove_objects(objs):
                 bpy.data.cameras.remove(data)
             elif isinstance(data, bpy.types.Light):
                 bpy.data.lights.remove(data)
+            elif isinstance(data, bpy.types.Mesh):
+                bpy.data.meshes.remove(data)
 
 
 def _remove_collection(coll):
@@ -260,7 +262,8 @@ def add_rig(kind, target, ground_truth="", scene=None, **settings):
     Returns
     -------
     bpy.types.Object
-        The rig root (an Empty).
+        The rig root (an Empty). The scene's render resolution is set to the rig's, so that
+        looking through a rig camera shows what will be captured.
     """
     scene = scene or bpy.context.scene
     module = rig_module(kind)
@@ -358,10 +361,14 @@ def _link_child(root, obj, name, index, local_matrix):
     return obj
 
 
-def new_camera(root, name, index, local_matrix, focal_mm, clip_end=1000.0, clip_start=0.01):
-    """A perspective camera child of ``root`` (sensor 36 mm, horizontal fit)."""
+def new_camera(root, name, index, local_matrix, focal_mm, clip_end=1000.0, clip_start=0.01,
+               display_size=None):
+    """A perspective camera child of ``root`` (sensor 36 mm, horizontal fit); its frustum is
+    drawn ``display_size`` long in the viewport (cameras never render)."""
     kind = root[ROOT_PROP]
     data = bpy.data.cameras.new(f"ScanLab {kind} {name}")
+    if display_size:
+        data.display_size = display_size
     data.sensor_fit = "HORIZONTAL"
     data.sensor_width = SENSOR_MM
     data.lens = focal_mm

@@ -13,9 +13,10 @@ Frames: one per light (``keys = {"light": i}``, only that light on), then an ``a
 with every dome light off; the core subtracts it (the world's fill light and its reflections
 are not what photometric stereo models).
 
-``reference_spheres`` adds, in a row below the object in the image: a chrome sphere (glossy,
-roughness :data:`CHROME_ROUGHNESS`, so the sun's highlight is a visible blob), a diffuse sphere (Diffuse BSDF,
-albedo 0.8) and a sphere of the target's own material. Their world centres and radii go to
+``reference_spheres`` adds, in a row below the object in the image: a chrome sphere
+(glossy, roughness :data:`CHROME_ROUGHNESS`, so the sun's highlight is a visible blob), a
+diffuse sphere (Diffuse BSDF, albedo 0.8) and a sphere of the target's own material. Their
+world centres and radii go to
 ``rig_params["spheres"]`` (a JSON list) for ``chrome_sphere`` and ``example_based``; their
 masks follow from centre and radius, and the object mask (``pass_index``) excludes them.
 They sit nearer the camera than the object (so the object never shadows them), and only

@@ -12,7 +12,8 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, SENSOR_MM, look_matrix, new_camera, new_light, rig_cameras, target_bounds, target_points
+from . import (DERIVED_PROP, SENSOR_MM, look_matrix, new_camera, new_light, rig_cameras,
+               target_bounds, target_points)
 from ...core.errors import InputError
 from ..convert import fov_half_angles
 
@@ -87,7 +88,7 @@ def build(root, target, settings):
     clip_end = max(100.0, 20.0 * d)
     for i, (name, m) in enumerate(zip(NAMES, _poses(d, b, toe))):
         new_camera(root, name, i, m, settings["focal_mm"], clip_end=clip_end,
-                   clip_start=min(0.1, d / 100.0))
+                   clip_start=min(0.1, d / 100.0), display_size=0.15 * d)
     # what "auto" resolved to; capture stores these in rig_params over the settings
     root[DERIVED_PROP] = {"baseline": b, "distance": d, "baseline_auto": not settings["baseline"]}
     key_dir = np.array([-0.5, -0.6, 1.0])

@@ -31,14 +31,22 @@ _GRID = (
     Param("mesh", bool, False, "also build a coloured marching-cubes mesh (extras['mesh'])"),
 )
 
-_PHOTO = (
-    Param("threshold", float, 0.06, "photo-consistency: largest standard deviation over the "
-          "cameras of a voxel's colour (linear radiance) for it to stay", min=0.0, max=10.0),
-    Param("min_views", int, 2, "cameras that must see a voxel before its colours are judged",
-          min=1, max=1000),
-    Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
-          "silhouette (and ignore background pixels)"),
-)
+def _photo(threshold):
+    return (
+        Param("threshold", float, threshold, "photo-consistency: largest standard deviation "
+              "over the cameras of a voxel's colour (linear radiance) for it to stay",
+              min=0.0, max=10.0),
+        Param("min_views", int, 2, "cameras that must see a voxel before its colours are "
+              "judged", min=1, max=1000),
+        Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
+              "silhouette (and ignore background pixels)"),
+        Param("best_match", bool, True, "judge each camera by its footprint pixel closest to "
+              "the common colour (tolerates where in a voxel the surface passes)"),
+        Param("shading_invariant", bool, True, "compare brightness-normalised colours "
+              "(robust at edges between differently lit faces, and to lights that turn with "
+              "a turntable)"),
+    )
+
 
 register(Method(
     name="visual_hull", family="multiview", rigs=RIGS, result="voxels", label="Visual hull",
@@ -59,14 +67,14 @@ register(Method(
     summary="Seitz-Dyer voxel colouring: one near-to-far sweep in layers of distance from the "
             "cameras' convex hull, occlusion bitmaps, colour-variance test; cameras must all "
             "lie on one side of the object (e.g. a ring above it)",
-    params=_GRID + _PHOTO,
+    params=_GRID + _photo(0.02),
     run=voxel_coloring))
 
 register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
             "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _PHOTO + (
+    params=_GRID + _photo(0.03) + (
         Param("max_passes", int, 10, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "

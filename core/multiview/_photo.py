@@ -21,7 +21,8 @@ MARK = 0.8660254037844386
 
 
 @numba.njit(cache=True, nogil=True)
-def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil):
+def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil,
+                best=False, chroma=False):
     """Statistics of the unoccluded footprint pixels of the voxel centred at (X, Y, Z).
 
     Parameters
@@ -31,6 +32,16 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     use_sil : bool
         A voxel whose centre projects outside the silhouette of an active camera that has it
         in view is rejected outright; footprint pixels outside the silhouettes are skipped.
+    best : bool
+        Tolerate sub-voxel misplacement: each camera contributes, instead of its footprint
+        mean, the pixel of its (wider: the box bounding the projected voxel ball) footprint
+        closest to the mean over the cameras. A voxel the surface passes through then
+        matches even where the texture changes within one voxel.
+    chroma : bool
+        Compare colours after dividing each camera's colour by its brightness (then scaling
+        back by the mean brightness, so ``std`` keeps radiance units): insensitive to the
+        shading difference between two faces that meet inside one voxel (an edge such as a
+        cup's rim) and to light that turns with a turntable.
 
     Returns
     -------
@@ -51,6 +62,9 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     q1 = 0.0
     q2 = 0.0
     nviews = 0
+    lsum = 0.0
+    spans = np.empty((n, 4), np.int64) if best else np.empty((1, 4), np.int64)
+    seen = np.zeros(n, np.uint8) if best else np.zeros(1, np.uint8)
     for c in range(n):
         if active[c] == 0:
             continue
@@ -66,9 +80,16 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
             continue
         if use_sil and masks[c, pv, pu] == 0:
             return -1, 0.0, 0.0, 0.0, 0.0
-        hw = face_width(intr, ortho, c, z, 0.5 * vs)
-        a0, a1 = centre_span(u, hw, w)
-        b0, b1 = centre_span(v, hw * intr[c, 3] / intr[c, 0], h)
+        if best:
+            hu, hv = half_widths(intr, ortho, c, x, y, z, MARK * vs)
+            if hu < 0.0:
+                continue
+            a0, a1 = centre_span(u, hu, w)
+            b0, b1 = centre_span(v, hv, h)
+        else:
+            hw = face_width(intr, ortho, c, z, 0.5 * vs)
+            a0, a1 = centre_span(u, hw, w)
+            b0, b1 = centre_span(v, hw * intr[c, 3] / intr[c, 0], h)
         cnt = 0
         hidden = 0
         r = 0.0
@@ -90,6 +111,19 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         r /= cnt
         g /= cnt
         b /= cnt
+        if best:
+            spans[c, 0] = a0
+            spans[c, 1] = a1
+            spans[c, 2] = b0
+            spans[c, 3] = b1
+            seen[c] = 1
+        if chroma:
+            lum = (r + g + b) / 3.0
+            lsum += lum
+            k = 1.0 / max(lum, 1e-6)
+            r *= k
+            g *= k
+            b *= k
         s0 += r
         s1 += g
         s2 += b
@@ -102,8 +136,55 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     m0 = s0 / nviews
     m1 = s1 / nviews
     m2 = s2 / nviews
+    if best:
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        q0 = 0.0
+        q1 = 0.0
+        q2 = 0.0
+        for c in range(n):
+            if seen[c] == 0:
+                continue
+            bd = 1e300
+            r = 0.0
+            g = 0.0
+            b = 0.0
+            for py in range(spans[c, 2], spans[c, 3] + 1):
+                for px in range(spans[c, 0], spans[c, 1] + 1):
+                    if get_bit(bits, c, py, px) or (use_sil and masks[c, py, px] == 0):
+                        continue
+                    p0 = images[c, py, px, 0]
+                    p1 = images[c, py, px, 1]
+                    p2 = images[c, py, px, 2]
+                    if chroma:
+                        k = 3.0 / max(p0 + p1 + p2, 3e-6)
+                        p0 *= k
+                        p1 *= k
+                        p2 *= k
+                    d0 = p0 - m0
+                    d1 = p1 - m1
+                    d2 = p2 - m2
+                    d = d0 * d0 + d1 * d1 + d2 * d2
+                    if d < bd:
+                        bd = d
+                        r = p0
+                        g = p1
+                        b = p2
+            s0 += r
+            s1 += g
+            s2 += b
+            q0 += r * r
+            q1 += g * g
+            q2 += b * b
+        m0 = s0 / nviews
+        m1 = s1 / nviews
+        m2 = s2 / nviews
     var = (max(q0 / nviews - m0 * m0, 0.0) + max(q1 / nviews - m1 * m1, 0.0)
            + max(q2 / nviews - m2 * m2, 0.0)) / 3.0
+    if chroma:
+        lm = lsum / nviews
+        return nviews, math.sqrt(var) * lm, m0 * lm, m1 * lm, m2 * lm
     return nviews, math.sqrt(var), m0, m1, m2
 
 

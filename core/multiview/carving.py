@@ -42,9 +42,9 @@ def _is_surface(occ, i, j, l):
             or occ[i, j + 1, l] == 0 or occ[i, j, l - 1] == 0 or occ[i, j, l + 1] == 0)
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images, masks, bits,
-           use_sil, threshold, min_views, lead):
+           use_sil, threshold, min_views, lead, best, chroma):
     dims = occ.shape
     nk = dims[axis]
     n1 = dims[1] if axis == 0 else dims[0]
@@ -78,7 +78,7 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
                     continue
                 nv, sd, r, g, b = consistency(origin[0] + i * vs, origin[1] + j * vs,
                                               origin[2] + l * vs, vs, active, R, t, intr, ortho,
-                                              size, images, masks, bits, use_sil)
+                                              size, images, masks, bits, use_sil, best, chroma)
                 if nv < 0 or (nv >= min_views and sd > threshold):
                     flag[p, q] = 1
         for p in range(n1):
@@ -103,8 +103,8 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
 
 
 def carve_space(views, occ, origin, voxel_size, threshold=0.06, min_views=2,
-                use_silhouettes=True, max_passes=10, min_angle_deg=10.0, progress=None,
-                cancelled=None):
+                use_silhouettes=True, max_passes=10, min_angle_deg=10.0, best_match=True,
+                chroma=True, progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters
@@ -129,6 +129,12 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.06, min_views=2,
         the grid centre (degrees); cameras nearly in the plane would look along it, through
         voxels of the same plane that are not yet marked. Every camera behind the plane still
         receives the plane's occlusion marks.
+    best_match : bool
+        Judge each camera by its footprint pixel closest to the common colour (tolerates the
+        sub-voxel placement of the surface in a voxel; see ``_photo.consistency``) rather
+        than by its footprint mean.
+    chroma : bool
+        Compare brightness-normalised colours (see ``_photo.consistency``).
 
     Returns
     -------
@@ -152,7 +158,8 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.06, min_views=2,
             bits = bit_planes(views.n, h, w)
             total += _sweep(occ, axis, sign, origin, float(voxel_size), views.centers, R, t,
                             intr, ortho, size, views.images, views.masks, bits,
-                            bool(use_silhouettes), float(threshold), int(min_views), lead)
+                            bool(use_silhouettes), float(threshold), int(min_views), lead,
+                            bool(best_match), bool(chroma))
         carved.append(int(total))
         if total == 0:
             break
@@ -169,7 +176,8 @@ def space_carving(capture, params, progress=None, cancelled=None):
         Views from all around (any layout), object bounds, images, silhouettes.
     params : dict
         ``resolution``, ``margin``, ``threshold``, ``min_views``, ``max_passes``,
-        ``use_silhouettes``, ``silhouette``, ``background_threshold``, ``dilate``, ``mesh``.
+        ``min_angle_deg``, ``use_silhouettes``, ``best_match``, ``shading_invariant``,
+        ``silhouette``, ``background_threshold``, ``dilate``, ``mesh``.
 
     Returns
     -------
@@ -199,7 +207,8 @@ def space_carving(capture, params, progress=None, cancelled=None):
     report(progress, 0.05, f"{name}: visual hull of {n_hull} voxels")
     info = carve_space(views, occ, origin, vs, params["threshold"], params["min_views"],
                        params["use_silhouettes"], params["max_passes"],
-                       params.get("min_angle_deg", 10.0),
+                       params.get("min_angle_deg", 10.0), params.get("best_match", True),
+                       params.get("shading_invariant", True),
                        progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
     occ = occ.view(bool)
     if not occ.any():

@@ -56,9 +56,10 @@ def _hull_distance(ijk, origin, vs, eq, out):
         out[m] = best
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, size, images,
-                  masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis):
+                  masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
+                  chroma):
     n = R.shape[0]
     for layer in range(l0, l1):
         a = starts[layer]
@@ -71,7 +72,7 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
             Y = origin[1] + ijk[m, 1] * vs
             Z = origin[2] + ijk[m, 2] * vs
             nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size,
-                                           images, masks, bits, use_sil)
+                                           images, masks, bits, use_sil, best, chroma)
             nvis[m] = max(nv, 0)
             if nv >= min_views and sd <= threshold:
                 kept[m] = 1
@@ -87,7 +88,8 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
 
 
 def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.06,
-                 min_views=2, use_silhouettes=True, progress=None, cancelled=None):
+                 min_views=2, use_silhouettes=True, best_match=False, chroma=False,
+                 progress=None, cancelled=None):
     """Voxel colouring of a grid.
 
     Parameters
@@ -108,6 +110,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
         A voxel must be seen (some unoccluded footprint pixel) by this many cameras.
     use_silhouettes : bool
         Reject voxels that project outside a silhouette and ignore background pixels.
+    best_match, chroma : bool
+        Variants of the colour test (see ``_photo.consistency``).
 
     Returns
     -------
@@ -162,7 +166,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
         report(progress, l0 / nl, f"voxel colouring: layer {l0} of {nl}")
         _sweep_layers(l0, min(nl, l0 + chunk), starts, order, ijk, origin, vs, R, t, intr,
                       ortho, size, views.images, views.masks, bits, bool(use_silhouettes),
-                      float(threshold), int(min_views), allcams, kept, cols, nvis)
+                      float(threshold), int(min_views), allcams, kept, cols, nvis,
+                      bool(best_match), bool(chroma))
     occ = np.zeros(dims, bool)
     dense = np.zeros(dims + (3,), np.float32)
     nv = np.zeros(dims, np.uint8)
@@ -184,7 +189,8 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
         of it), object bounds, images (and silhouettes when ``use_silhouettes``).
     params : dict
         ``resolution``, ``margin``, ``threshold``, ``min_views``, ``use_silhouettes``,
-        ``silhouette``, ``background_threshold``, ``mesh``.
+        ``best_match``, ``shading_invariant``, ``silhouette``, ``background_threshold``,
+        ``mesh``.
 
     Returns
     -------
@@ -216,6 +222,8 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
                              "calibration, the bounds and the masks")
     occ, dense, info = color_voxels(views, origin, vs, dims, candidates, params["threshold"],
                                     params["min_views"], use_sil,
+                                    params.get("best_match", True),
+                                    params.get("shading_invariant", True),
                                     progress=subrange(progress, 0.05, 0.95), cancelled=cancelled)
     if not occ.any():
         raise InputError(f"{name}: no voxel is photo-consistent; raise threshold (now "

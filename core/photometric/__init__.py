@@ -46,7 +46,8 @@ register(Method(
             Param("source", str, "photometric_stereo", "where the normals come from",
                   choices=("photometric_stereo", "example_based", "ground_truth")),
             Param("solver", str, "poisson", "least squares on the mask with a sparse solver, or "
-                  "Frankot-Chellappa in the Fourier domain", choices=("poisson", "frankot_chellappa")),
+                  "Frankot-Chellappa in the Fourier domain",
+                  choices=("poisson", "frankot_chellappa")),
             Param("perspective", str, "auto", "perspective-correct integration (auto: when the "
                   "camera is perspective)", choices=("auto", "on", "off"))),
     run=_m.run_integrate, label="Depth from normals",
@@ -55,7 +56,10 @@ register(Method(
 register(Method(
     name="example_based", family="photometric", rigs=("light_dome",), result="normals",
     params=(_m.COMMON[1], _m.COMMON[2],
-            Param("k", int, 4, "nearest reference pixels averaged per match", min=1, max=64)),
+            Param("k", int, 4, "nearest reference pixels averaged per match", min=1, max=64),
+            Param("rematch_distance", float, 0.05, "pixels matched worse than this (distance of "
+                  "unit intensity vectors) that have dark samples are matched again on their lit "
+                  "samples only, for cast shadows (0 = off)", min=0.0, max=2.0)),
     run=_m.run_example_based, label="Example-based PS",
     summary="Hertzmann-Seitz: each pixel's normalised intensity vector matched (k-d tree) to a "
             "reference sphere of the same material; any BRDF the sphere shares"))

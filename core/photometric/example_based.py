@@ -17,7 +17,8 @@ from ..errors import InputError
 from .lambertian import check_stack
 
 
-def example_based(images, mask, ref_normals, ref_mask, k=4, min_norm=1e-6):
+def example_based(images, mask, ref_normals, ref_mask, k=4, min_norm=1e-6, shadow_threshold=0.05,
+                  rematch_distance=0.05):
     """Normals by matching to a reference object of known normals.
 
     Parameters
@@ -32,6 +33,12 @@ def example_based(images, mask, ref_normals, ref_mask, k=4, min_norm=1e-6):
         Reference pixels.
     k : int
         Nearest neighbours averaged.
+    shadow_threshold : float
+        A sample darker than this fraction of its pixel's brightest is taken as shadowed.
+    rematch_distance : float
+        Pixels whose best match is farther than this and that have shadowed samples are
+        matched again on their lit samples only (a cast shadow on the object has no
+        counterpart on the sphere). 0 disables.
 
     Returns
     -------
@@ -81,6 +88,9 @@ def example_based(images, mask, ref_normals, ref_mask, k=4, min_norm=1e-6):
     nn = np.einsum("pk,pkc->pc", wts, RN[idx])
     nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12)
     ref_norm_matched = np.einsum("pk,pk->p", wts, rnorm[keep][idx]) / wts.sum(axis=1)
+    if rematch_distance > 0:
+        _rematch(O[lit], R * rnorm[keep, None], RN, nn, ref_norm_matched, dist, k,
+                 shadow_threshold, rematch_distance)
     normals = np.zeros((h, w, 3), np.float32)
     albedo = np.zeros((h, w), np.float32)
     distance = np.zeros((h, w), np.float32)
@@ -94,3 +104,44 @@ def example_based(images, mask, ref_normals, ref_mask, k=4, min_norm=1e-6):
     albedo[mask] = sub_a
     distance[mask] = sub_d
     return normals, albedo, distance
+
+
+def _rematch(O, R, RN, nn, ref_norm, dist, k, threshold, max_dist):
+    """Match again, on their lit samples only, the pixels with a poor match and shadowed
+    samples (in place). Pixels are grouped by which samples are dark; each group gets a k-d
+    tree of the reference vectors restricted to its lit samples."""
+    from scipy.spatial import cKDTree
+
+    peak = O.max(axis=1, keepdims=True)
+    dark = O < threshold * peak
+    redo = (dist[:, 0] > max_dist) & dark.any(axis=1) & ((~dark).sum(axis=1) >= 3)
+    if not redo.any():
+        return
+    ids = np.flatnonzero(redo)
+    patterns, inverse = np.unique(dark[ids], axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    for g, pat in enumerate(patterns):
+        sel = ids[inverse == g]
+        dims = np.flatnonzero(~pat)
+        Rd = R[:, dims]
+        rn = np.linalg.norm(Rd, axis=1)
+        ok = rn > 1e-3 * max(rn.max(), 1e-300)
+        if ok.sum() < k:
+            continue
+        tree = cKDTree(Rd[ok] / rn[ok, None])
+        Od = O[sel][:, dims]
+        on = np.linalg.norm(Od, axis=1)
+        d, j = tree.query(Od / on[:, None], k=k, workers=-1)
+        if k == 1:
+            d, j = d[:, None], j[:, None]
+        better = d[:, 0] < dist[sel, 0]
+        if not better.any():
+            continue
+        w = 1.0 / np.maximum(d[better], 1e-9)
+        n = np.einsum("pk,pkc->pc", w, RN[ok][j[better]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        s = sel[better]
+        nn[s] = n
+        ref_norm[s] = np.einsum("pk,pk->p", w, rn[ok][j[better]]) / w.sum(axis=1) * \
+            np.linalg.norm(O[s], axis=1) / on[better]
+        dist[s] = d[better]

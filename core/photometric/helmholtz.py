@@ -198,7 +198,6 @@ def helmholtz_stereo(cameras, images, pairs, mask, depth_range, n_depths=128, re
         Radius (pixels) of the box over which the cost is averaged (0: per pixel).
     min_pairs : int
         Pairs that must see a point for its cost to count (>= 3).
-
     Returns
     -------
     depth : (H, W) float32

@@ -98,13 +98,15 @@ def _nd_ranks(h, w, leaf):
             continue
         if y1 - y0 >= x1 - x0:
             mid = (y0 + y1) // 2
-            st[top] = (mid, mid + 1, x0, x1, 1)
-            st[top + 1] = (mid + 1, y1, x0, x1, 0)
+            end = mid + 1
+            st[top] = (mid, end, x0, x1, 1)
+            st[top + 1] = (end, y1, x0, x1, 0)
             st[top + 2] = (y0, mid, x0, x1, 0)
         else:
             mid = (x0 + x1) // 2
-            st[top] = (y0, y1, mid, mid + 1, 1)
-            st[top + 1] = (y0, y1, mid + 1, x1, 0)
+            end = mid + 1
+            st[top] = (y0, y1, mid, end, 1)
+            st[top + 1] = (y0, y1, end, x1, 0)
             st[top + 2] = (y0, y1, x0, mid, 0)
         top += 3
     return rank
@@ -113,7 +115,7 @@ def _nd_ranks(h, w, leaf):
 def nested_dissection(mask, leaf=16):
     """Nested-dissection order of the pixels of ``mask``: split the grid across its longer
     side at the middle line, order both halves recursively and the separating line last
-    (a line of the full grid separates any subset of it too).
+    (a line of the full grid separates any subset of it too, for a 5-point stencil).
 
     Returns
     -------
@@ -188,13 +190,15 @@ def poisson_integrate(normals_cam, mask, camera, perspective=None):
     ne = len(a)
     npx = len(pix)
     w2 = wt * wt
-    # normal equations of sum_e w_e^2 (x_b - x_a - r_e)^2 + eps * sum x^2
+    # normal equations of sum_e w_e^2 (x_b - x_a - r_e)^2 + eps * sum x^2 (a weighted graph
+    # Laplacian), factored by sparse LU in nested-dissection order (fill O(N log N)).
+    # (Eliminating the black half of a red-black colouring first was tried: the 9-point
+    # Schur complement factors no faster with SuperLU.)
     diag = np.bincount(ca, w2, npx) + np.bincount(cb, w2, npx)
     eps = 1e-9 * (w2.mean() if ne else 1.0)
     rows = np.concatenate([ca, cb, np.arange(npx)])
     cols = np.concatenate([cb, ca, np.arange(npx)])
     vals = np.concatenate([-w2, -w2, diag + eps])
-    # nested-dissection order of the pixels: sparse LU then fills in O(N log N)
     perm = nested_dissection(mask)
     inv = np.empty(npx, np.int64)
     inv[perm] = np.arange(npx)
@@ -339,3 +343,78 @@ def align_depth(depth, truth, mask, perspective):
         s = np.sum(d[m] * t[m]) / np.sum(d[m] * d[m])
         return d * s
     return d + np.mean(t[m] - d[m])
+
+
+def fit_to_bounds(depth, mask, camera, bounds, search=0.5, perspective=None):
+    """Fix the gauge of an integrated depth map with the object's bounding box.
+
+    Shading under distant lights says nothing about absolute depth, so the scale
+    (perspective: every point slides along its ray) or offset (orthographic) is chosen so
+    that the visible surface reaches the faces of the box it should reach: those facing the
+    camera and those seen edge-on (``n_face . v >= -0.3``, where the silhouette touches
+    them). The misfit of the points' extreme coordinates to those faces is minimised over
+    ``exp(+-search)`` (perspective) or ``+-search`` box diagonals (orthographic).
+
+    Parameters
+    ----------
+    depth : (H, W) float
+        Integrated camera-z depth with any gauge (positive for perspective), NaN outside.
+    mask : (H, W) bool
+    camera : Camera
+    bounds : ((3,), (3,)) float
+        World bounding box of the object (metres).
+    search : float
+        Half-width of the gauge range searched.
+    perspective : bool, optional
+        Whether ``depth`` came from perspective integration (a scale to fit) rather than
+        orthographic (an offset); default: the camera's model.
+
+    Returns
+    -------
+    depth : (H, W) float32
+        The same shape with the fitted gauge.
+    """
+    lo, hi = (np.asarray(b, np.float64) for b in bounds)
+    centre = 0.5 * (lo + hi)
+    diag = float(np.linalg.norm(hi - lo))
+    v = camera.center - centre if camera.model == "perspective" else -camera.forward
+    v = v / np.linalg.norm(v)
+    faces = []  # (axis, sign, coordinate)
+    for ax in range(3):
+        for sign, coord in ((-1.0, lo[ax]), (1.0, hi[ax])):
+            if sign * v[ax] >= -0.3:
+                faces.append((ax, sign, coord))
+    m = mask & np.isfinite(depth)
+    if not faces or m.sum() < 3:
+        return np.asarray(depth, np.float32)
+    d = np.asarray(depth, np.float64)
+    persp = camera.model == "perspective" if perspective is None else bool(perspective)
+    origins, dirs = camera.pixel_rays()
+    sel = m.ravel()
+    o, r, z = origins[sel], dirs[sel], d.ravel()[sel]
+
+    def gauged(g):
+        return z * np.exp(g) if persp else z + g * diag
+
+    def cost(g):
+        p = o + r * gauged(g)[:, None]
+        c = 0.0
+        for ax, sign, coord in faces:
+            ext = p[:, ax].max() if sign > 0 else p[:, ax].min()
+            c += (ext - coord) ** 2
+        return c
+
+    grid = np.linspace(-search, search, 41)
+    costs = [cost(g) for g in grid]
+    i = int(np.argmin(costs))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    phi = (np.sqrt(5) - 1) / 2
+    for _ in range(30):
+        x1, x2 = b - phi * (b - a), a + phi * (b - a)
+        if cost(x1) < cost(x2):
+            b = x2
+        else:
+            a = x1
+    g = 0.5 * (a + b)
+    out = d * np.exp(g) if persp else d + g * diag
+    return np.where(m, out, np.nan).astype(np.float32)

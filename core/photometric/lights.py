@@ -16,10 +16,12 @@ A light in ``capture.json`` (``capture.lights[i]``, as ``addon/convert.py`` writ
 
 A frame of a light-dome capture carries ``"light"``: the index of its light in
 ``capture.lights`` or the light's name. A frame with ``"ambient": true`` (every dome light
-off) is the ambient image (world light, reflections of the surroundings); it is subtracted
-from each light's image, as with a dark frame in a real dome. With a Lambertian surface of albedo ``rho`` the pixel
-value is ``rho * E / pi * max(0, n . l)`` (../shared/BLENDER-NOTES.md), so a light is handed
-to the solvers as its *scaled direction* ``s = E / pi * l``.
+off) is the ambient image (world light, reflections of the surroundings); it is
+subtracted from each light's image, as with a dark frame in a real dome.
+
+With a Lambertian surface of albedo ``rho`` the pixel value is
+``rho * E / pi * max(0, n . l)`` (../shared/BLENDER-NOTES.md), so a light is handed to the
+solvers as its *scaled direction* ``s = E / pi * l``.
 """
 
 import numpy as np

@@ -3,10 +3,11 @@
 Light-dome methods read the reference camera's frames (one per light, key ``"light"``), the
 object mask (ground truth ``mask``, or a brightness threshold when ``mask_threshold`` > 0;
 pixels of the reference spheres are always excluded) and the lights (the rig's, or those
-calibrated from the chrome sphere with ``lights=chrome_sphere``). They return a
-:class:`core.results.NormalMap` whose ``depth`` is the integrated surface (unless
-``integration=none``) and whose ``extras`` hold ``mesh`` (:class:`core.results.Mesh` of the
-depth), ``lights`` (the dicts used) and ``valid`` (H, W) bool.
+calibrated from the chrome sphere with ``light_calibration=chrome_sphere``). They return a
+:class:`core.results.NormalMap` whose ``mask`` is the pixels with a normal, ``depth`` the
+integrated surface (unless ``integration=none``), and whose ``extras`` hold ``mesh``
+(:class:`core.results.Mesh` of the depth), ``lights`` (the dicts used), ``valid`` (= mask)
+and ``object_mask`` (H, W) bool.
 """
 
 import numpy as np
@@ -18,27 +19,30 @@ from ..results import DepthMap, NormalMap, PointCloud
 from .calibration import calibrate_lights, find_spheres, fit_sphere, sphere_mask
 from .example_based import example_based
 from .helmholtz import helmholtz_stereo, reciprocal_pairs
-from .integrate import bounds_anchor, integrate_normals
+from .integrate import bounds_anchor, fit_to_bounds, integrate_normals
 from .lambertian import WEIGHTINGS, photometric_stereo, solve_point_lights
-from .lights import POINT, dome_stack
+from .lights import dome_stack
 
 COMMON = (
-    Param("lights", str, "rig", "light directions and strengths: the rig's, or calibrated from "
-          "the chrome (and diffuse) reference spheres in the images", choices=("rig", "chrome_sphere")),
-    Param("mask_threshold", float, 0.0, "without a ground-truth mask: object pixels are those whose "
-          "brightest image exceeds this fraction of the stack's maximum (0 = a mask is required)",
-          min=0.0, max=1.0),
+    Param("light_calibration", str, "rig", "light directions and strengths: the rig's, or "
+          "calibrated from the chrome (and diffuse) reference spheres in the images",
+          choices=("rig", "chrome_sphere")),
+    Param("mask_threshold", float, 0.0, "without a ground-truth mask: object pixels are those "
+          "whose brightest image exceeds this fraction of the stack's maximum (0 = a mask is "
+          "required)", min=0.0, max=1.0),
     Param("integration", str, "poisson", "depth from the normals: least squares on the mask "
-          "(poisson), Fourier (frankot_chellappa), or none", choices=("poisson", "frankot_chellappa", "none")),
+          "(poisson), Fourier (frankot_chellappa), or none",
+          choices=("poisson", "frankot_chellappa", "none")),
 )
 
 PS_PARAMS = (
-    Param("weighting", str, "shadow", "treatment of shadowed / specular samples: none (plain least "
-          "squares), shadow (equations weighted by brightness), robust (drop darkest and "
+    Param("weighting", str, "shadow", "treatment of shadowed / specular samples: none (plain "
+          "least squares), shadow (equations weighted by brightness), robust (drop darkest and "
           "brightest samples, re-solve)", choices=WEIGHTINGS),
-    Param("discard_dark", float, 0.25, "robust: fraction of each pixel's darkest samples dropped",
-          min=0.0, max=0.9),
-    Param("discard_bright", float, 0.1, "robust: fraction of each pixel's brightest samples dropped",
+    Param("discard_dark", float, 0.25, "robust: fraction of each pixel's darkest samples "
+          "dropped", min=0.0, max=0.9),
+    Param("discard_bright", float, 0.1, "robust: fraction of each pixel's brightest samples "
+          "dropped",
           min=0.0, max=0.9),
     Param("point_iterations", int, 3, "point lights: rounds of integrating the normals, fitting "
           "the depth's unknown scale / offset to the shading and re-solving (0 = one solve with "
@@ -70,7 +74,7 @@ def object_mask(capture, cam, stack, threshold):
 
 
 def _lights(capture, cam, params, rig_lights):
-    if params.get("lights", "rig") == "chrome_sphere":
+    if params.get("light_calibration", "rig") == "chrome_sphere":
         lights, info = calibrate_lights(capture, cam.name)
         return lights, info
     return rig_lights, {}
@@ -82,11 +86,13 @@ def _center(capture):
 
 
 def _integrate(normals, mask, cam, capture, method, gauge=None):
-    """Integrated depth; its gauge from ``gauge`` (a depth map whose median it takes) or
-    else from the bounding box's nearest corner."""
+    """Integrated depth; its gauge from ``gauge`` (a depth map whose median it takes), else
+    fitted to the object's bounding box (:func:`integrate.fit_to_bounds`)."""
     if method == "none":
         return None
     z = integrate_normals(normals, mask, cam, method, anchor=bounds_anchor(cam, capture.bounds))
+    if gauge is None and capture.bounds is not None:
+        return fit_to_bounds(z, mask, cam, capture.bounds)
     if gauge is not None and np.isfinite(gauge[mask]).any():
         ref = float(np.nanmedian(gauge[mask]))
         med = float(np.nanmedian(z[mask]))
@@ -104,10 +110,12 @@ def _normal_result(capture, cam, normals, albedo, mask, valid, params, lights, e
         depth = _integrate(normals, valid, cam, capture, method, gauge)
         extras["mesh"] = DepthMap(depth, cam, mask=valid).to_mesh()
     extras["valid"] = valid
+    extras["object_mask"] = mask
     if lights is not None:
         extras["lights"] = lights.to_dicts()
     report(progress, 1.0, "done")
-    return NormalMap(normals, cam, albedo=albedo, mask=mask, depth=depth, extras=extras)
+    normals = np.where(valid[..., None], normals, 0).astype(np.float32)
+    return NormalMap(normals, cam, albedo=albedo, mask=valid, depth=depth, extras=extras)
 
 
 def run_photometric_stereo(capture, params, progress=None, cancelled=None):
@@ -196,7 +204,8 @@ def run_example_based(capture, params, progress=None, cancelled=None):
     rn, rm = reference_normals(capture, cam)
     check_cancelled(cancelled)
     report(progress, 0.2, "matching to the reference sphere")
-    normals, albedo, dist = example_based(stack, mask, rn, rm, k=params.get("k", 4))
+    normals, albedo, dist = example_based(stack, mask, rn, rm, k=params.get("k", 4),
+                                          rematch_distance=params.get("rematch_distance", 0.05))
     valid = mask & np.isfinite(dist) & (np.linalg.norm(normals, axis=-1) > 0.5)
     return _normal_result(capture, cam, normals, albedo, mask, valid, params, None,
                           {"match_distance": dist}, progress, cancelled)
@@ -228,6 +237,9 @@ def run_integrate(capture, params, progress=None, cancelled=None):
                          "orthographic")
     depth = integrate_normals(normals, mask, cam, params.get("solver", "poisson"), persp,
                               anchor=bounds_anchor(cam, capture.bounds))
+    if capture.bounds is not None:
+        depth = fit_to_bounds(depth, mask, cam, capture.bounds,
+                              perspective=cam.model == "perspective" if persp is None else persp)
     dm = DepthMap(depth, cam, mask=mask,
                   colors=None if albedo is None else np.clip(albedo, 0, 1))
     dm.extras["normals"] = normals
@@ -282,9 +294,9 @@ def run_helmholtz(capture, params, progress=None, cancelled=None):
     depth = np.where(valid, depth, np.nan).astype(np.float32)
     normals = np.where(valid[..., None], normals, 0).astype(np.float32)
     pts = cam.backproject(np.where(valid, depth, np.nan))[valid]
-    extras = {"cost": cost, "valid": valid, "pairs": [(capture.cameras[a].name,
+    extras = {"cost": cost, "valid": valid, "object_mask": mask, "pairs": [(capture.cameras[a].name,
                                                         capture.cameras[b].name) for a, b in pairs],
               "points": PointCloud(pts, normals=normals[valid]),
               "depth_range": (near, far)}
     report(progress, 1.0, "done")
-    return NormalMap(normals, cam, mask=mask, depth=depth, extras=extras)
+    return NormalMap(normals, cam, mask=valid, depth=depth, extras=extras)

@@ -85,7 +85,7 @@ def _u8(a):
     return np.clip((g - lo) * (255.0 / max(hi - lo, 1e-12)), 0, 255).astype(np.uint8)
 
 
-def vertical_disparity(left, right, max_features=1500):
+def vertical_disparity(left, right, max_features=800):
     """Median vertical offset |y_left - y_right| of matched ORB features.
 
     Returns
@@ -99,6 +99,11 @@ def vertical_disparity(left, right, max_features=1500):
     a, b = _u8(np.asarray(left, np.float32)), _u8(np.asarray(right, np.float32))
     if min(a.shape) < 32:
         return 0.0, 0
+    scale = 1.0
+    while a.size > 400_000:            # features of a reduced copy suffice
+        a = cv2.pyrDown(a)
+        b = cv2.pyrDown(b)
+        scale *= 2.0
     orb = cv2.ORB_create(nfeatures=max_features, edgeThreshold=15, patchSize=15)
     ka, da = orb.detectAndCompute(a, None)
     kb, db = orb.detectAndCompute(b, None)
@@ -113,4 +118,4 @@ def vertical_disparity(left, right, max_features=1500):
             dys.append(abs(ka[m.queryIdx].pt[1] - kb[m.trainIdx].pt[1]))
     if not dys:
         return 0.0, 0
-    return float(np.median(dys)), len(dys)
+    return float(np.median(dys)) * scale, len(dys)

@@ -13,12 +13,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..errors import InputError
 from ..progress import check_cancelled, report, subrange
 from ..registry import Param
 from .common import POST_PARAMS, RANGE_PARAMS, defaults, finish, prepare
 from .cost import _Inputs, _cost_col, box_filter_volume, box_wta, check_window
-from .postprocess import fill_occlusions
+from .postprocess import median_filter
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -102,6 +101,8 @@ PARAMS = (
     Param("band", int, 2, "search band at each finer level: +- pixels around the upsampled "
           "disparity", min=1, max=16),
     Param("subpixel", bool, True, "parabola sub-pixel refinement at the finest level"),
+    Param("coarse_median", int, 5, "median filter of each coarse disparity before it is "
+          "upsampled (1 = off)", min=1, max=15),
 ) + tuple(p for p in POST_PARAMS if p.name not in ("lr_check", "lr_tolerance")) + RANGE_PARAMS
 
 
@@ -118,12 +119,14 @@ def match(left, right, min_disparity, max_disparity, params=None, progress=None,
     lo, hi = int(math.floor(dmin / s)) - 1, int(math.ceil(dmax / s)) + 1
     wtop = pl[-1].shape[1]
     lo, hi = max(lo, -(wtop - 2)), min(hi, wtop - 2)
-    d, *_ = box_wta(pl[-1], pr[-1], lo, hi, p["cost"], window, subpixel=False,
-                    want_right=False)
+    d, *_ = box_wta(pl[-1], pr[-1], lo, hi, p["cost"], window,
+                    subpixel=p["subpixel"] and n == 0, want_right=False)
     report(progress, 1.0 / (n + 1), "coarse-to-fine: top level")
     for lev in range(n - 1, -1, -1):
         check_cancelled(cancelled)
         h, w = pl[lev].shape[:2]
+        if p["coarse_median"] > 1:      # isolated coarse errors would steer the whole band
+            d = median_filter(d, p["coarse_median"] | 1)
         up = np.repeat(np.repeat(d, 2, axis=0), 2, axis=1)[:h, :w]
         if up.shape != (h, w):
             up = np.pad(up, ((0, h - up.shape[0]), (0, w - up.shape[1])), mode="edge")

@@ -44,6 +44,9 @@ _KIND = {"ssd": 0, "sad": 1, "ncc": 2, "census": 3, "ad_census": 4}
 #: fast-math flags of the inner loops (no NaN / inf in costs; lets LLVM vectorise min and sums)
 _FM = {"nnan", "nsz", "arcp", "contract", "afn", "reassoc"}
 
+#: Variance floor per sample of the NCC windows ((1/255)^2: 8-bit quantisation noise).
+_NCC_NOISE = np.float32((1.0 / 255) ** 2)
+
 
 # --------------------------------------------------------------------------------------------
 # per-pixel costs
@@ -206,13 +209,15 @@ def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam
                 acc[k] += ca[k] - cb[k]
             if kind == 2:
                 sl = SL[y, x]
-                vl = max(SL2[y, x] - sl * sl / m, np.float32(1e-9))
+                # a noise floor on the variances (image noise of ~1/255 per sample) keeps
+                # flat windows from correlating on noise
+                vl = max(SL2[y, x] - sl * sl / m, np.float32(0.0)) + m * _NCC_NOISE
                 base = off - x
                 srr = SRv[y, base:base + D]
                 sr2 = SR2v[y, base:base + D]
                 for k in range(D):
                     sr = srr[k]
-                    vr = max(sr2[k] - sr * sr / m, np.float32(1e-9))
+                    vr = max(sr2[k] - sr * sr / m, np.float32(0.0)) + m * _NCC_NOISE
                     rho = (acc[k] - sl * sr / m) / np.sqrt(vl * vr)
                     fin[k] = np.float32(1.0) - min(np.float32(1.0), max(np.float32(-1.0), rho))
             else:
@@ -224,16 +229,25 @@ def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam
                 for k in range(D):
                     out[k] = fin[k]
                 continue
-            # costs are >= 0, so their float bits order like int32 (a vectorised min)
-            bi = fbits[0]
-            for k in range(1, D):
-                v = fbits[k]
-                bi = v if v < bi else bi
-            bk = 0
-            for k in range(D):
-                if fbits[k] == bi:
-                    bk = k
-                    break
+            # costs are >= 0, so their float bits order like int32: a vectorised min. With
+            # D <= 256 the label goes into the 8 lowest mantissa bits (a relative precision of
+            # 2^-15 for the comparison), so one min gives value and label at once.
+            if D <= 256:
+                bi = np.int32(0x7FFFFFFF)
+                for k in range(D):
+                    v = (fbits[k] & np.int32(-256)) | np.int32(k)
+                    bi = v if v < bi else bi
+                bk = bi & 255
+            else:
+                bi = fbits[0]
+                for k in range(1, D):
+                    v = fbits[k]
+                    bi = v if v < bi else bi
+                bk = 0
+                for k in range(D):
+                    if fbits[k] == bi:
+                        bk = k
+                        break
             bc = fin[bk]
             d = np.float32(dmin + bk)
             if subpixel and 0 < bk < D - 1:
@@ -627,7 +641,8 @@ def _ncc_finish(P, SL, SL2, SRv, SR2v, dmin, Pad, out):
             for k in range(D):
                 mr = SRv[y, off - x + k]
                 vr = SR2v[y, off - x + k] - mr * mr
-                den = np.sqrt(max(vl, np.float32(1e-12)) * max(vr, np.float32(1e-12)))
+                den = np.sqrt((max(vl, np.float32(0.0)) + _NCC_NOISE) *
+                              (max(vr, np.float32(0.0)) + _NCC_NOISE))
                 r = (P[y, x, k] - ml * mr) / den
                 r = min(np.float32(1.0), max(np.float32(-1.0), r))
                 out[y, x, k] = np.float32(1.0) - r

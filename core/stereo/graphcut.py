@@ -22,7 +22,6 @@ consistency (a second run with the right image as the reference) and fill the oc
 
 import numba
 import numpy as np
-from numba import prange
 
 from ..errors import InputError
 from ..progress import check_cancelled, report, subrange
@@ -196,7 +195,7 @@ def _check_labels(labels, shape):
 # alpha-expansion
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _expansion_caps(Ut, labels, alpha, V, wr, wd, lam, first, direction, rcap, tr):
     """Capacities of the expansion move of ``alpha`` (x_p = 1, the sink side, takes alpha).
 
@@ -207,7 +206,7 @@ def _expansion_caps(Ut, labels, alpha, V, wr, wd, lam, first, direction, rcap, t
     L, H, W = Ut.shape
     ua = Ut[alpha]
     vd = V[alpha, alpha]
-    for y in prange(H):
+    for y in range(H):
         for x in range(W):
             p = y * W + x
             fp = labels[y, x]
@@ -531,25 +530,37 @@ _COST_SCALE = {"ssd": 1.0 / 0.05, "sad": 1.0 / 0.15, "ncc": 1.0, "census": 1.0 /
                "ad_census": 1.0}
 
 
-def _one_view(L, R, dmin, dmax, p, algorithm, progress, cancelled):
+def _energy_terms(L, R, dmin, dmax, p, progress, cancelled):
+    """Truncated, normalised data costs (H, W, D) and contrast weights of the reference ``L``."""
     from .cost import cost_volume
     opts = {}
     if p["cost"] in ("census", "ad_census"):
         opts["census_window"] = p["census_window"]
-    C = cost_volume(L, R, dmin, dmax, p["cost"], p["window"], progress=subrange(progress, 0, 0.2),
+    C = cost_volume(L, R, dmin, dmax, p["cost"], p["window"], progress=progress,
                     cancelled=cancelled, **opts)
     U = np.minimum(C * np.float32(_COST_SCALE[p["cost"]]), np.float32(p["data_trunc"]))
     del C
     wr, wd = contrast_weights(L, p["contrast"], p["contrast_sigma"])
+    return U, wr, wd
+
+
+def _solve(terms, p, algorithm, progress, cancelled):
+    U, wr, wd = terms
     solve = alpha_expansion if algorithm == "expansion" else alpha_beta_swap
-    labels, energies = solve(U, wr, wd, p["lam"], p["smoothness"], p["trunc"], p["cycles"],
-                             progress=subrange(progress, 0.2, 1.0), cancelled=cancelled)
-    return (labels + dmin).astype(np.float32), energies
+    return solve(U, wr, wd, p["lam"], p["smoothness"], p["trunc"], p["cycles"],
+                 progress=progress, cancelled=cancelled)
 
 
 def match(left, right, min_disparity, max_disparity, algorithm="expansion", params=None,
           progress=None, cancelled=None):
     """Graph-cut stereo on a rectified pair.
+
+    The data term is the matching cost of :func:`.cost.cost_volume` (``cost``, ``window``),
+    normalised (1 is about a wrong match) and truncated at ``data_trunc``; the smoothness term
+    is ``lam`` times the contrast weight of each neighbour pair times Potts or truncated linear
+    of the two labels. With ``lr_check`` the right view is solved too (mirrored pair, in a
+    second thread: the solver releases the GIL) and the shared post-processing of
+    :func:`.common.finish` drops inconsistent pixels and fills them.
 
     Parameters
     ----------
@@ -567,8 +578,9 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
     disp : (H, W) float32
         Disparity in pixels (x_left - x_right), NaN where none.
     extras : dict
-        ``energies`` (list of float, left view), ``disp_raw`` (before post-processing),
-        ``disp_right`` (right-view disparity when the left-right check ran).
+        ``energies`` (list of float: initial energy, then after each move, left view),
+        ``disp_raw`` (left disparity before post-processing), ``disp_right`` (right-view
+        disparity, when the left-right check ran).
     """
     from .common import defaults, finish, prepare
     if algorithm not in ("expansion", "swap"):
@@ -576,20 +588,28 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
     p = defaults(PARAMS, **(params or {}))
     L, R, dmin, dmax = prepare(left, right, min_disparity, max_disparity, p)
     two = bool(p["lr_check"])
-    share = 0.5 if two else 0.9
-    disp, energies = _one_view(L, R, dmin, dmax, p, algorithm, subrange(progress, 0, share),
-                               cancelled)
-    extras = {"energies": energies, "disp_raw": disp}
+    terms = _energy_terms(L, R, dmin, dmax, p, subrange(progress, 0, 0.1 if two else 0.2),
+                          cancelled)
+    extras = {}
     disp_r = None
     if two:
-        # the right view as the reference: mirror both images, swap them
+        # the right view as the reference: mirror both images and swap them
         Lm = np.ascontiguousarray(R[:, ::-1])
         Rm = np.ascontiguousarray(L[:, ::-1])
-        dr, _ = _one_view(Lm, Rm, dmin, dmax, p, algorithm, subrange(progress, 0.5, 0.9),
-                          cancelled)
-        disp_r = np.ascontiguousarray(dr[:, ::-1])
+        terms_r = _energy_terms(Lm, Rm, dmin, dmax, p, subrange(progress, 0.1, 0.2), cancelled)
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(1) as pool:
+            job = pool.submit(_solve, terms_r, p, algorithm, None, cancelled)
+            labels, energies = _solve(terms, p, algorithm, subrange(progress, 0.2, 0.95),
+                                      cancelled)
+            labels_r, _ = job.result()
+        disp_r = np.ascontiguousarray((labels_r + dmin).astype(np.float32)[:, ::-1])
         extras["disp_right"] = disp_r
-    out = finish(disp, disp_r, p, L, R, dmin, dmax, subrange(progress, 0.9, 1.0), cancelled)
+    else:
+        labels, energies = _solve(terms, p, algorithm, subrange(progress, 0.2, 0.95), cancelled)
+    disp = (labels + dmin).astype(np.float32)
+    extras.update(energies=energies, disp_raw=disp)
+    out = finish(disp, disp_r, p, L, R, dmin, dmax, subrange(progress, 0.95, 1.0), cancelled)
     report(progress, 1.0, "graph cuts done")
     return out, extras
 

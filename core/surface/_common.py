@@ -51,8 +51,10 @@ def diagonal(points):
 
 
 def kdtree(points):
+    """scipy cKDTree of (N, 3) points; sliding-midpoint splits (``balanced_tree=False``) answer
+    queries from far-away points several times faster than median splits."""
     from scipy.spatial import cKDTree
-    return cKDTree(points)
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)

@@ -187,22 +187,26 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
     order = rng.permutation(len(src))
     levels = max(1, int(levels))
     its = 0
+    gate = np.inf if max_distance is None else float(max_distance)
     for level in range(levels):
         m = max(min(len(src), 2000), len(src) // 4 ** (levels - 1 - level))
         p_all = src[np.sort(order[:m])]
         for it in range(int(max_iterations)):
             check_cancelled(cancelled)
             p = p_all @ T[:3, :3].T + T[:3, 3]
-            d, j = tree.query(p, workers=-1,
-                              distance_upper_bound=np.inf if max_distance is None else max_distance)
+            d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
             ok = np.isfinite(d)
             if ok.sum() < 6:
                 raise InputError("icp: fewer than 6 point pairs within max_distance; the clouds "
                                  "do not overlap or max_distance is too small")
-            keep, w, _ = _weights(d[ok], trim, robust)
+            keep, w, sigma = _weights(d[ok], trim, robust)
             idx = np.flatnonzero(ok)[keep]
             if len(idx) < 6:
                 raise InputError("icp: fewer than 6 inlier pairs; the clouds barely overlap")
+            if max_distance is None and sigma > 0:
+                # pairs beyond the Tukey cut weigh nothing: later queries need not look further
+                # than a safe multiple of it (a bounded k-d query is much faster)
+                gate = 3.0 * 4.685 * sigma
             wk = w[keep]
             if method == "point_to_plane":
                 dT = _step_point_to_plane(p[idx], tgt[j[idx]], nrm[j[idx]], wk)
@@ -216,8 +220,7 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         report(progress, (level + 1) / levels, f"icp level {level + 1}/{levels}")
     # final pairing at full resolution for the figures
     p = src @ T[:3, :3].T + T[:3, 3]
-    d, j = tree.query(p, workers=-1,
-                      distance_upper_bound=np.inf if max_distance is None else max_distance)
+    d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
     ok = np.flatnonzero(np.isfinite(d))
     if len(ok) < 6:
         raise InputError("icp: the aligned clouds do not overlap")

@@ -2,7 +2,7 @@
 Hoppe 2013) on a dense grid.
 
 The oriented points define a vector field ``V``: each normal, weighted by the surface area
-its point stands for (``pi r_k^2 / k`` from the distance to its k-th neighbour), is splatted
+its point stands for (``h^2 / density``, the density of samples per cell from a blurred splat of the points), is splatted
 trilinearly onto the faces of a cell-centred grid of ``2**depth`` cells per side (a staggered,
 MAC-style layout, so divergence and gradient are exact adjoints). The indicator ``u`` (1
 inside, 0 outside, Dirichlet 0 at the grid boundary) minimises
@@ -28,7 +28,7 @@ from ..errors import InputError
 from ..memory import check_allocation
 from ..progress import check_cancelled, report
 from ..results import Mesh
-from ._common import as_normals, as_points, compact, kdtree, vertex_normals
+from ._common import as_normals, as_points, compact, vertex_normals
 
 
 # --- grid kernels ---------------------------------------------------------------------------
@@ -180,8 +180,7 @@ def _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, jacobi):
             o[k] = ax
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _apply(x, c, D, alpha, out):
+def _apply_py(x, c, D, alpha, out):
     """out = c (6 x - sum of the 6 neighbours, 0 outside) + alpha D x."""
     nx, ny, nz = x.shape
     zero = np.zeros(nz, x.dtype)
@@ -190,8 +189,7 @@ def _apply(x, c, D, alpha, out):
             _stencil_row(x, i, j, zero, c, D, alpha, x, 0.0, out, False)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _jacobi(x, b, c, D, alpha, omega, out):
+def _jacobi_py(x, b, c, D, alpha, omega, out):
     """out = x + omega (b - A x) / diag(A)."""
     nx, ny, nz = x.shape
     zero = np.zeros(nz, x.dtype)
@@ -200,8 +198,7 @@ def _jacobi(x, b, c, D, alpha, omega, out):
             _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, True)
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _restrict(f, out):
+def _restrict_py(f, out):
     """Coarse = P^T fine / 8 with the cell-centred trilinear prolongation P."""
     nx, ny, nz = out.shape
     fx, fy, fz = f.shape
@@ -227,8 +224,7 @@ def _restrict(f, out):
                 out[I, J, K] = acc / 8.0
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _prolong_add(cg, f):
+def _prolong_add_py(cg, f):
     """fine += P coarse (cell-centred trilinear: weights 3/4, 1/4 per axis)."""
     fx, fy, fz = f.shape
     cx, cy, cz = cg.shape
@@ -271,26 +267,47 @@ def _divergence(vx, vy, vz, out):
                                 + vz[i, j, k + 1] - vz[i, j, k])
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _dot(a, b):
+def _dot_py(a, b):
     s = 0.0
     for i in numba.prange(a.size):
         s += np.float64(a[i]) * b[i]
     return s
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _axpy(alpha, x, y):
+def _axpy_py(alpha, x, y):
     """y += alpha x (flat arrays)."""
     for i in numba.prange(x.size):
         y[i] += alpha * x[i]
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _xpby(x, beta, y):
+def _xpby_py(x, beta, y):
     """y = x + beta y (flat arrays)."""
     for i in numba.prange(x.size):
         y[i] = x[i] + beta * y[i]
+
+
+_SMALL = 64 ** 3  # below this many cells the serial kernels win (no thread start-up)
+
+
+def _pair(fn):
+    par = numba.njit(cache=True, nogil=True, parallel=True)(fn)
+    ser = numba.njit(cache=True, nogil=True)(fn)
+
+    def call(*args):
+        big = max(a.size for a in args if isinstance(a, np.ndarray)) > _SMALL
+        return (par if big else ser)(*args)
+
+    call.__doc__ = fn.__doc__
+    return call
+
+
+_apply = _pair(_apply_py)
+_jacobi = _pair(_jacobi_py)
+_restrict = _pair(_restrict_py)
+_prolong_add = _pair(_prolong_add_py)
+_dot = _pair(_dot_py)
+_axpy = _pair(_axpy_py)
+_xpby = _pair(_xpby_py)
 
 
 # --- multigrid-preconditioned conjugate gradients ------------------------------------------
@@ -390,7 +407,7 @@ def _blur(a, passes=2):
     return out
 
 
-def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0, k_area=8,
+def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
                         trim=0.0, tolerance=1e-5, max_iterations=80, return_grid=False,
                         progress=None, cancelled=None):
     """Watertight mesh of an oriented point set by screened Poisson reconstruction.
@@ -407,8 +424,6 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0, k
         The grid's cube is the points' bounding cube enlarged by this factor.
     screening : float
         ``alpha``, the weight of the screening term (0 = the unscreened 2006 method).
-    k_area : int
-        Neighbours for the area each point stands for.
     trim : float
         Drop vertices whose sampling density is below ``trim`` times the points' median
         density (0 keeps the watertight surface; 0.1 - 0.5 removes surface closed over holes).
@@ -451,13 +466,15 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0, k
     origin = (lo + hi) / 2 - side / 2
     h = side / n
     g = (pts - origin) / h - 0.5
-    tree = kdtree(pts)
-    kq = int(min(max(k_area, 2), len(pts) - 1)) + 1
-    dist, _ = tree.query(pts, k=kq, workers=-1)
-    rk = dist[:, -1]
-    area = np.pi * rk * rk / (kq - 1)
-    area = np.minimum(area, 10.0 * np.median(area) + 1e-300)
-    w = area / (h * h)
+    # area each point stands for, from the sampling density around it: points splatted on the
+    # grid and blurred (about 3 cells wide) count the samples per cell of surface, so a point
+    # speaks for ``h^2 / density`` of it (Kazhdan et al. weight by a kernel density estimate too)
+    count = np.zeros((n, n, n), np.float32)
+    _splat(count, g, np.ones(len(pts)))
+    rho = _sample(_blur(count, passes=2), g)
+    del count
+    w = 1.0 / np.maximum(rho, 1e-3)
+    w = np.minimum(w, 10.0 * np.median(w))
     report(progress, 0.05, "poisson: splatting normals")
     vx = np.zeros((n + 1, n, n), np.float32)
     vy = np.zeros((n, n + 1, n), np.float32)

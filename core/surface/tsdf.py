@@ -39,6 +39,7 @@ def _integrate(tsdf, weight, color, origin, voxel, R, t, K, ortho, depth, pw, im
     fx, s, cx = K[0, 0], K[0, 1], K[0, 2]
     fy, cy = K[1, 1], K[1, 2]
     use_color = image.shape[0] == h
+    zmax = depth.max() + 2.0 * trunc  # voxels further than every pixel's band are untouched
     for i in numba.prange(nx):
         X = origin[0] + i * voxel
         for j in range(ny):
@@ -58,36 +59,47 @@ def _integrate(tsdf, weight, color, origin, voxel, R, t, K, ortho, depth, pw, im
                 else:
                     if zc <= 1e-9:
                         continue
+                    if zc > zmax:
+                        continue
                     u = (fx * xc + s * yc) / zc + cx
                     v = fy * yc / zc + cy
-                    scale = np.sqrt(xc * xc + yc * yc + zc * zc) / zc
+                    scale = 1.0
                 if not (u > -0.5 and v > -0.5 and u < w - 0.5 and v < h - 0.5):
                     continue
                 ui = int(u + 0.5)
                 vi = int(v + 0.5)
                 d = depth[vi, ui]
-                u0 = int(np.floor(u))
-                v0 = int(np.floor(v))
-                if u0 >= 0 and v0 >= 0 and u0 + 1 < w and v0 + 1 < h:
-                    d00 = depth[v0, u0]
-                    d01 = depth[v0, u0 + 1]
-                    d10 = depth[v0 + 1, u0]
-                    d11 = depth[v0 + 1, u0 + 1]
-                    if d00 > 0 and d01 > 0 and d10 > 0 and d11 > 0:
-                        lo = min(min(d00, d01), min(d10, d11))
-                        hi = max(max(d00, d01), max(d10, d11))
-                        if hi - lo < jump:
-                            a = u - u0
-                            b = v - v0
-                            d = (1 - b) * ((1 - a) * d00 + a * d01) + b * ((1 - a) * d10 + a * d11)
                 if not (d > 0):
                     continue
-                sdf = (d - zc) * scale
-                if sdf < -trunc:
+                diff = d - zc
+                if diff < -trunc:  # sdf = diff * scale with scale >= 1: behind the band
                     continue
-                val = sdf / trunc
-                if val > 1.0:
+                if diff > 2.0 * trunc:  # free space: the truncated value is 1 whatever the scale
                     val = 1.0
+                else:
+                    u0 = int(np.floor(u))
+                    v0 = int(np.floor(v))
+                    if u0 >= 0 and v0 >= 0 and u0 + 1 < w and v0 + 1 < h:
+                        d00 = depth[v0, u0]
+                        d01 = depth[v0, u0 + 1]
+                        d10 = depth[v0 + 1, u0]
+                        d11 = depth[v0 + 1, u0 + 1]
+                        if d00 > 0 and d01 > 0 and d10 > 0 and d11 > 0:
+                            lo = min(min(d00, d01), min(d10, d11))
+                            hi = max(max(d00, d01), max(d10, d11))
+                            if hi - lo < jump:
+                                a = u - u0
+                                b = v - v0
+                                d = (1 - b) * ((1 - a) * d00 + a * d01) + b * ((1 - a) * d10
+                                                                              + a * d11)
+                    if not ortho:
+                        scale = np.sqrt(xc * xc + yc * yc + zc * zc) / zc
+                    sdf = (d - zc) * scale
+                    if sdf < -trunc:
+                        continue
+                    val = sdf / trunc
+                    if val > 1.0:
+                        val = 1.0
                 wi = pw[vi, ui]
                 if wi <= 0:
                     continue
@@ -100,21 +112,62 @@ def _integrate(tsdf, weight, color, origin, voxel, R, t, K, ortho, depth, pw, im
                 weight[i, j, k] = min(w1, max_weight)
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _angle_weights_kernel(depth, K, ortho, floor, out):
+    h, w = depth.shape
+    fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+    for v in numba.prange(h):
+        for u in range(w):
+            d = depth[v, u]
+            if not (d > 0):
+                out[v, u] = 0.0
+                continue
+            # camera-frame points of the pixel and its neighbours (one-sided at gaps)
+            pts = np.zeros((5, 3))
+            ok = np.zeros(5, np.bool_)
+            for n in range(5):
+                uu = u + (1 if n == 1 else -1 if n == 2 else 0)
+                vv = v + (1 if n == 3 else -1 if n == 4 else 0)
+                if uu < 0 or vv < 0 or uu >= w or vv >= h:
+                    continue
+                dd = depth[vv, uu]
+                if not (dd > 0):
+                    continue
+                y = (vv - cy) / fy
+                x = (uu - cx - s * y) / fx
+                if ortho:
+                    pts[n, 0], pts[n, 1], pts[n, 2] = x, y, dd
+                else:
+                    pts[n, 0], pts[n, 1], pts[n, 2] = x * dd, y * dd, dd
+                ok[n] = True
+            a0 = 1 if ok[1] else 0
+            a1 = 2 if ok[2] else 0
+            b0 = 3 if ok[3] else 0
+            b1 = 4 if ok[4] else 0
+            if a0 == a1 or b0 == b1:
+                out[v, u] = floor
+                continue
+            ex = pts[a0] - pts[a1]
+            ey = pts[b0] - pts[b1]
+            nx = ex[1] * ey[2] - ex[2] * ey[1]
+            ny = ex[2] * ey[0] - ex[0] * ey[2]
+            nz = ex[0] * ey[1] - ex[1] * ey[0]
+            if ortho:
+                rx, ry, rz = 0.0, 0.0, 1.0
+            else:
+                rx, ry, rz = pts[0, 0], pts[0, 1], pts[0, 2]
+            nn = np.sqrt(nx * nx + ny * ny + nz * nz) * np.sqrt(rx * rx + ry * ry + rz * rz)
+            c = abs(nx * rx + ny * ry + nz * rz) / nn if nn > 0 else floor
+            out[v, u] = min(1.0, max(floor, c))
+
+
 def _angle_weights(camera, depth, floor=0.05):
-    """(H, W) cosine between the viewing ray and the depth map's surface normal."""
-    pts = camera.backproject(depth)
-    du = np.zeros_like(pts)
-    dv = np.zeros_like(pts)
-    du[:, 1:-1] = pts[:, 2:] - pts[:, :-2]
-    dv[1:-1] = pts[2:] - pts[:-2]
-    n = np.cross(du, dv)
-    o, d = camera.pixel_rays()
-    d = d.reshape(pts.shape)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = np.abs(np.einsum("ijk,ijk->ij", n, d)) / (np.linalg.norm(n, axis=2)
-                                                         * np.linalg.norm(d, axis=2))
-    c = np.where(np.isfinite(c), c, 1.0)
-    return np.clip(c, floor, 1.0)
+    """(H, W) float32 cosine between the viewing ray and the depth map's surface normal
+    (central differences of the back-projected pixels), at least ``floor``; 0 where no depth."""
+    out = np.zeros(depth.shape, np.float32)
+    d = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+    _angle_weights_kernel(d, camera.K, camera.model == "orthographic", floor, out)
+    return out
 
 
 def _inputs(depth_maps, cameras, colors):

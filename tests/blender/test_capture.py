@@ -224,7 +224,6 @@ def test_generic_frames_move_camera_object_and_lights(captured, tmp_path, monkey
     the object (turntable) and switch lights (dome); a prepare() hook changes the scene."""
     from mathutils import Matrix
     root, target = captured["root"], captured["target"]
-    real = rigs.rig_module("stereo")
     cam = rigs.rig_cameras(root)[0]
     light = rigs.rig_lights(root)[0]
     rest_cam = cam.matrix_world.copy()
@@ -267,4 +266,15 @@ def test_generic_frames_move_camera_object_and_lights(captured, tmp_path, monkey
     assert np.abs(np.linalg.norm(pts - [0, 0, 0.5], axis=1) - 0.5).max() < 0.01
     assert cam.matrix_world == rest_cam and target.matrix_world == rest_obj
     assert bpy.context.scene.cycles.max_bounces == bounces and not light.hide_render
-    del real
+
+
+def test_closing_the_step_generator_cancels_cleanly(captured, tmp_path):
+    """The modal operator drives capture_steps; Esc closes it midway."""
+    from scanlab.addon.capture import capture_steps
+    before = _scene_state()
+    steps = capture_steps(captured["root"], str(tmp_path / "modal"))
+    fractions = [next(steps)[0], next(steps)[0]]
+    assert fractions[0] < fractions[1] < 1.0
+    steps.close()
+    assert not (tmp_path / "modal").exists() and os.listdir(tmp_path) == []
+    assert _scene_state() == before

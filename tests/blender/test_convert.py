@@ -6,7 +6,6 @@ pixel aspect (multilayer does not), so the image route is used for every setup.
 """
 
 import math
-import os
 
 import numpy as np
 import pytest

@@ -97,14 +97,13 @@ def test_capture(captured):
 
 def test_capture_without_rig(addon):
     scene = bpy.data.scenes.new("bare")
-    window_scene = bpy.context.window.scene if bpy.context.window else None
     try:
         with bpy.context.temp_override(scene=scene):
             with pytest.raises(RuntimeError, match="no ScanLab rig"):
                 bpy.ops.scanlab.capture(directory="/nonexistent/never")
     finally:
         bpy.data.scenes.remove(scene)
-    del window_scene
+    assert not os.path.exists("/nonexistent/never")
 
 
 def _have_ssd():
@@ -160,3 +159,96 @@ def test_undo_push_after_import(addon, tmp_path):
     write_ply(tmp_path / "p.ply", np.eye(3))
     assert "UNDO" in bpy.ops.scanlab.import_result.bl_options
     assert bpy.ops.scanlab.import_result(filepath=str(tmp_path / "p.ply")) == {"FINISHED"}
+
+
+def test_undo_after_import(addon, tmp_path):
+    """What an operator changes lives in undoable Blender data. Called from Python in the
+    background Blender pushes no undo step itself, so push the steps the UI would."""
+    from scanlab.core.io.ply import write_ply
+    write_ply(tmp_path / "u.ply", np.eye(3))
+    s = bpy.context.scene.scanlab
+    bpy.ops.ed.undo_push(message="before import")
+    n, results = len(bpy.data.objects), len(s.results)
+    assert bpy.ops.scanlab.import_result(filepath=str(tmp_path / "u.ply")) == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Import Result")
+    assert len(bpy.data.objects) == n + 1
+    bpy.ops.ed.undo()
+    assert len(bpy.data.objects) == n and len(bpy.context.scene.scanlab.results) == results
+    bpy.ops.ed.redo()
+    assert len(bpy.data.objects) == n + 1
+
+
+class _FakeLayout:
+    """Records what a panel draws (bpy cannot draw without a window)."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):
+        def call(*args, **kwargs):
+            self.log.append((name, args, kwargs))
+            if name in ("row", "column", "box", "split"):
+                return _FakeLayout(self.log)
+            if name == "operator":
+                return type("OpProps", (), {})()
+            if name == "prop":  # the property must exist, as Blender would require
+                owner, prop = args[0], args[1]
+                if prop.startswith('["'):
+                    assert prop[2:-2] in owner.keys(), prop
+                else:
+                    assert hasattr(owner, prop), prop
+            return None
+        return call
+
+
+def test_panels_draw(captured):
+    from scanlab.addon import panels
+    log = []
+    for cls in panels.CLASSES:
+        if issubclass(cls, bpy.types.Panel):
+            fake = type("P", (), {"layout": _FakeLayout(log)})()
+            cls.draw(fake, bpy.context)
+    ops = [a[0] for name, a, k in log if name == "operator"]
+    assert {"scanlab.add_rig", "scanlab.capture", "scanlab.reconstruct",
+            "scanlab.import_result", "scanlab.update_rig"} <= set(ops)
+    props = [a[1] for name, a, k in log if name == "prop"]
+    assert '["baseline"]' in props and "capture_dir" in props and "method" in props
+
+
+def test_export_result(addon, tmp_path):
+    from scanlab.core.io.ply import read_ply
+    from scanlab.addon import importers
+    from scanlab.core import results as R
+    verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    obj = importers.import_result(R.Mesh(verts, np.array([[0, 1, 2]]), colors=np.eye(3)), "exp")
+    for fmt in ("PLY", "OBJ", "GLB"):
+        path = tmp_path / f"out_{fmt}"
+        assert bpy.ops.scanlab.export_result(filepath=str(path), format=fmt,
+                                             object=obj.name) == {"FINISHED"}
+        ext = {"PLY": ".ply", "OBJ": ".obj", "GLB": ".glb"}[fmt]
+        assert os.path.getsize(tmp_path / f"out_{fmt}{ext}") > 0
+    data = read_ply(tmp_path / "out_PLY.ply")
+    np.testing.assert_allclose(data["points"], verts, atol=1e-6)
+    np.testing.assert_allclose(data["colors"], np.eye(3), atol=1 / 255)
+
+
+def test_rig_presets(addon):
+    from scanlab.addon import panels
+    presets = sorted(p for p in os.listdir(panels.PRESETS_DIR) if p.endswith(".py"))
+    assert len(presets) >= 3
+    kinds = rigs.kinds()
+    ran = 0
+    for name in presets:
+        path = os.path.join(panels.PRESETS_DIR, name)
+        with open(path) as f:
+            kind = f.read().split('kind="', 1)[1].split('"', 1)[0]
+        if kind not in kinds:
+            continue  # that rig's builder is not written yet
+        reset_scene()
+        obj = assets.build_asset("sphere")
+        bpy.context.view_layer.objects.active = obj
+        assert bpy.ops.script.execute_preset(filepath=path,
+                                             menu_idname="SCANLAB_MT_rig_presets") == {"FINISHED"}
+        assert rigs.find_rig(bpy.context.scene, kind) is not None, name
+        ran += 1
+    assert ran >= 1

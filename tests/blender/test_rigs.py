@@ -17,10 +17,6 @@ def sphere(empty_scene):
     return assets.build_asset("sphere")
 
 
-def _corners(obj):
-    return np.array([obj.matrix_world @ __import__("mathutils").Vector(c) for c in obj.bound_box])
-
-
 def test_stereo_rig_objects(sphere):
     scene = bpy.context.scene
     root = rigs.add_rig("stereo", sphere, resolution_x=96, resolution_y=72)

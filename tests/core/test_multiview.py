@@ -87,39 +87,60 @@ def test_visual_hull_classic_is_inside_conservative(pit, pit_hull):
     assert g2.occupancy.sum() < pit_hull.occupancy.sum()
 
 
-def test_space_carving_photo_hull_on_sphere(sphere):
-    scene, cap = sphere
-    vh = _run("visual_hull", cap, resolution=64, colors=False)
-    g = _run("space_carving", cap, resolution=64, threshold=0.1)
-    assert g.occupancy.shape == vh.occupancy.shape
+@pytest.fixture(scope="module")
+def cup():
+    """A deeper pit (radius 0.6 at (0, 0, 1): a dish 0.4 deep, 1.15 wide)."""
+    scene = SpherePit(pit_radius=0.6, pit_center=(0.0, 0.0, 1.0))
+    return scene, synthetic_capture(scene, rings=RINGS)
+
+
+def test_space_carving_recovers_the_concavity(cup):
+    scene, cap = cup
+    vh = _run("visual_hull", cap, resolution=96, colors=False)
+    g = _run("space_carving", cap, resolution=96)
     # the photo hull is contained in the visual hull
+    assert g.occupancy.shape == vh.occupancy.shape
     assert not np.any(g.occupancy & ~vh.occupancy)
+    assert g.extras["carved"][-1] == 0  # converged: the last pass carved nothing
     sd = _sdf_grid(scene, g)
-    # voxels whose centre is inside by 0.5 to 2 voxels: measured 0.02 % carved (voxels the
-    # surface cuts, centre within half a voxel inside, are carved at 19 %: discretisation)
+    # true-surface voxels never carved: of the voxels whose centre is 0.5 to 2 voxels inside
+    # the object, fewer than 1 % are carved; the voxels the surface cuts with their centre
+    # less than half a voxel inside are a discretisation matter
     band = (sd <= -0.5 * g.voxel_size) & (sd > -2 * g.voxel_size)
     carved = np.mean(~g.occupancy[band])
     assert carved < 0.01, f"{carved:.2%} of the true-surface voxels were carved"
-    assert g.extras["carved"][-1] == 0 or g.extras["passes"] == 10
-    r = accuracy_completeness(g.surface_points().points, cap.surface_points(), cap.diagonal)
-    # measured: accuracy 0.96 % of the diagonal, completeness 0.975 at 1 %
+    # the pit is carved open: the voxel 0.15 m above the dish bottom is gone
+    i, j, k = np.round((np.array([0.0, 0.0, 0.55]) - g.origin) / g.voxel_size).astype(int)
+    assert vh.occupancy[i, j, k] and not g.occupancy[i, j, k]
+    surf = cap.surface_points()
+    r_vh = accuracy_completeness(vh.surface_points().points, surf, cap.diagonal)
+    r = accuracy_completeness(g.surface_points().points, surf, cap.diagonal)
+    # measured at 96^3: visual hull 1.10 % / 0.885, space carving 0.96 % / 0.975
     assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.9
+    assert r["accuracy_rel"] < r_vh["accuracy_rel"]
+    assert r["completeness"] > r_vh["completeness"] + 0.03
 
 
 def test_voxel_coloring_ring_above():
     scene = SpherePit(pit_radius=0.5)
     cap = synthetic_capture(scene, rings=((16, 45.0),))
-    g = _run("voxel_coloring", cap, resolution=96, threshold=0.1)
+    g = _run("voxel_coloring", cap, resolution=96)
     vh = _run("visual_hull", cap, resolution=96, colors=False)
     assert not np.any(g.occupancy & ~vh.occupancy)
     pts = g.centers()
-    r = accuracy_completeness(pts, cap.surface_points(), cap.diagonal)
-    # measured: 90 % of the coloured voxels within 1.5 % of the diagonal (1.1-1.5 %)
-    assert r["accuracy_rel"] < 0.02
-    assert r["points"] > 5000
+    sd = scene.sdf(pts) / g.voxel_size
+    # the coloured voxels hug the surface: measured 5-95 % of their distances -1.1 .. 1.0
+    # voxel
+    lo, hi = np.quantile(sd, [0.05, 0.95])
+    assert lo > -1.6 and hi < 1.6
+    surf = cap.surface_points()
+    r = accuracy_completeness(pts, surf, cap.diagonal)
+    assert r["accuracy_rel"] < 0.015
+    # completeness on what the cameras (all 45 degrees up) see: the upper half (measured 0.99)
+    r_up = accuracy_completeness(pts, surf[surf[:, 2] > 0], cap.diagonal)
+    assert r_up["completeness"] > 0.9
     # colours: compare with the shaded albedo at the nearest true surface point
     from scipy.spatial import cKDTree
-    surf = cap.surface_points()
     _, idx = cKDTree(surf).query(pts)
     near = surf[idx]
     n = near / np.linalg.norm(near, axis=1, keepdims=True)

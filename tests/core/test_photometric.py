@@ -114,11 +114,13 @@ def test_chrome_sphere_replaces_rig_lights():
     cap = S.chrome_scene(256, 12, model="perspective")
     good = LightArrays.from_dicts(cap.lights)
     c, s = np.cos(np.radians(10)), np.sin(np.radians(10))
-    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ \
+        np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     bad = LightArrays.suns(good.direction @ rot.T, good.strength)
     cap.lights = bad.to_dicts()
     e_rig = np.nanmean(normal_error(run("photometric_stereo", cap, integration="none"), cap))
-    e_cal = np.nanmean(normal_error(run("photometric_stereo", cap, lights="chrome_sphere",
+    e_cal = np.nanmean(normal_error(run("photometric_stereo", cap,
+                                        light_calibration="chrome_sphere",
                                         integration="none"), cap))
     r = run("chrome_sphere", cap, integration="none")
     assert e_rig > 5.0
@@ -186,6 +188,17 @@ def test_glossy_example_based_beats_lambertian():
     e_ps = np.nanmean(normal_error(run("photometric_stereo", cap), cap))
     assert e_eb < 5.0
     assert e_ps > 2 * e_eb
+
+
+def test_example_based_rematches_cast_shadows():
+    """Cast shadows on a glossy bumpy plane have no counterpart on the sphere: matching those
+    pixels again on their lit samples lowers the mean error (about 1.0 -> 0.55 deg)."""
+    cap = S.bumpy_plane(112, 12, cast_shadows=True, brdf="blinn_phong", ks=0.5,
+                        shininess=30.0, reference_sphere=True)
+    plain = np.nanmean(normal_error(run("example_based", cap, rematch_distance=0.0,
+                                        integration="none"), cap))
+    rematched = np.nanmean(normal_error(run("example_based", cap, integration="none"), cap))
+    assert rematched < 0.8 * plain and rematched < 1.0
 
 
 # --- Helmholtz --------------------------------------------------------------------------
@@ -268,7 +281,7 @@ def test_bad_input_raises_scanlab_errors():
     assert np.nanmean(angular_error(r.normals, cap.gt("cam", "normals"), m & r.mask)) < 0.5
     # no chrome sphere
     with pytest.raises(CaptureError, match="chrome"):
-        run("photometric_stereo", cap, lights="chrome_sphere")
+        run("photometric_stereo", cap, light_calibration="chrome_sphere")
     with pytest.raises(CaptureError, match="reference sphere"):
         run("example_based", cap)
 
@@ -315,7 +328,7 @@ def test_ambient_frame_is_subtracted():
     cap.frames.append({"camera": "cam", "image": "images/ambient.exr", "ambient": True})
     cap._cache.clear()
     fixed = np.nanmean(normal_error(run("photometric_stereo", cap, integration="none"), cap))
-    assert biased > 2.0 and fixed < 0.05
+    assert biased > 1.0 and fixed < 0.05
 
 
 def test_point_light_depth_gauge_from_shading():

@@ -13,7 +13,7 @@ from scanlab.core.stereo.rectify import (depth_resolution, disparity_to_depth, i
                                          rectify_pair)
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import stereo_synth  # noqa: E402
+import test_stereo_synth as stereo_synth  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -192,8 +192,8 @@ def test_dp_moves_and_ordering():
 
 
 def test_coarse_to_fine_on_cones(cones):
-    # measured 13.1 % (2 levels, band 2, ad_census 7x7); full-range ad_census WTA 4.9 %
-    assert _rate("coarse_to_fine", cones, 64) < 0.145
+    # measured 10.2 % (2 levels, band 2, ad_census 7x7, coarse median 5); full-range WTA 4.9 %
+    assert _rate("coarse_to_fine", cones, 64) < 0.115
 
 
 def test_variational_refinement_improves_mean_error(data_dir):
@@ -236,7 +236,7 @@ def test_triangulate_points_general_rig():
     import sys
     import pathlib
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    import stereo_synth
+    import test_stereo_synth as stereo_synth
     cap = stereo_synth.capture(toe_in_deg=6.0, yaw_right_deg=3.0)
     c1, c2 = cap.camera("left"), cap.camera("right")
     X = np.random.default_rng(7).uniform(-0.4, 0.4, (25, 3))
@@ -264,3 +264,23 @@ def test_bad_input_every_method(name):
             m.resolve({"initial": "x"})
         else:
             m.pair(left, right, 0, 10, dict(p, window=4))    # even window
+
+
+# ------------------------------------------------------------------ every method on a capture
+@pytest.mark.parametrize("name,params,bound", [
+    ("sad", {}, 0.008), ("ncc", {}, 0.008), ("census", {"lr_check": True}, 0.008),
+    ("dp", {}, 0.02),                       # integer disparities: about 1.3 % depth steps
+    ("dp", {"refine": "variational"}, 0.008), ("coarse_to_fine", {}, 0.01),
+    ("variational", {}, 0.008)])
+def test_every_method_runs_on_a_toed_in_capture(name, params, bound):
+    import sys
+    import pathlib
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    import test_stereo_synth as stereo_synth
+    cap = stereo_synth.capture(toe_in_deg=4.0)
+    m = registry.get(name)
+    res = m.run(cap, m.resolve(params))
+    gt = cap.gt("left", "depth")
+    rel = np.abs(res.depth - gt) / gt
+    assert res.extras["rectified"] and np.isfinite(res.depth).mean() > 0.9
+    assert np.nanmedian(rel) < bound     # measured 0.44-0.65 % (dp without sub-pixel 1.3 %)

@@ -74,3 +74,20 @@ def capture(toe_in_deg=0.0, baseline=0.3, distance=3.0, width=160, height=120, f
     gt = {"left": {"depth": "ground_truth/left_depth.pfm", "mask": "ground_truth/left_mask.png"}}
     obj = {"name": "plane", "bounds_min": [-1.2, -0.6, -1.0], "bounds_max": [1.2, 0.6, 1.0]}
     return Capture("stereo", cams, frames, ground_truth=gt, object=obj, arrays=arrays)
+
+
+def test_synthetic_capture_is_consistent():
+    """The synthetic pair itself: a left pixel's true 3-D point has the same texture value
+    where it projects in the right image (so the stereo tests measure the methods)."""
+    cap = capture(toe_in_deg=4.0)
+    camL, camR = cap.camera("left"), cap.camera("right")
+    depth = cap.gt("left", "depth")
+    pts = camL.backproject(depth).reshape(-1, 3)
+    uv, _ = camR.project(pts)
+    inside = (uv[:, 0] > 1) & (uv[:, 0] < camR.width - 2) & (uv[:, 1] > 1) & \
+        (uv[:, 1] < camR.height - 2)
+    o, d = camR.pixel_rays(uv[inside])
+    s = -(o @ NORMAL) / (d @ NORMAL)
+    p = o + s[:, None] * d
+    np.testing.assert_allclose(texture(p @ _AX1, p @ _AX2),
+                               cap.image(0).reshape(-1)[inside], atol=1e-5)

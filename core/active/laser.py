@@ -1,0 +1,292 @@
+"""Laser-sheet scanning: sub-pixel stripe centres, ray-plane triangulation, sheet calibration.
+
+A capture of rig ``laser_sheet`` has one camera and one frame per sweep step; each frame
+carries ``plane`` (4,) (the sheet's world plane, ``a x + b y + c z + d = 0``, unit normal) and
+``laser_origin`` (3,). Known reference planes (desk, back wall) are in
+``rig_params.reference_planes``.
+
+Per frame, the ambient image (the per-pixel minimum over the sweep: the sheet passes each
+pixel briefly) is subtracted; along each image row (or column) every run of pixels above the
+threshold gives one stripe centre, by centre of mass or by a three-point Gaussian fit (the
+vertex of the parabola through the logarithms). Each centre's camera ray meets the sheet plane
+in the point. With ``plane_source = calibrate`` the sheet plane of each frame is estimated
+instead from the stripe's points on the reference planes (RANSAC over the candidate points of
+every plane, then least squares on the inliers).
+"""
+
+import numpy as np
+from numba import njit, prange
+
+from ..errors import CaptureError, InputError
+from ..progress import check_cancelled, report, subrange
+from ..registry import Param
+from ..results import PointCloud
+from .common import OUTPUT_PARAMS, frame_indices, keep_points, object_mask
+from .geometry import as_plane, fit_plane, ray_plane, reference_planes
+
+PARAMS = (
+    Param("estimator", str, "centroid", "stripe centre: centre of mass of the run (centroid) "
+          "or a three-point Gaussian fit around its peak (gaussian)",
+          choices=("centroid", "gaussian")),
+    Param("threshold", float, 0.15, "a pixel belongs to the stripe when it exceeds the ambient "
+          "by this fraction of the frame's brightest stripe pixel", min=0.0, max=1.0),
+    Param("min_peak", float, 0.01, "ignore stripes whose peak is less than this above the "
+          "ambient (image units)", min=0.0),
+    Param("max_width", int, 12, "drop runs wider than this (pixels): reflections, the sheet "
+          "seen edge-on", min=1, max=1000),
+    Param("direction", str, "auto", "search the stripe along rows or columns (auto: across "
+          "the sheet's image line)", choices=("auto", "rows", "columns")),
+    Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "
+          "from the stripe on the known reference planes (calibrate)",
+          choices=("rig", "calibrate")),
+    Param("calibration_tolerance", float, 0.001, "calibrate: inlier distance to the plane "
+          "(fraction of the object's diagonal)", min=1e-6, max=0.1),
+    Param("min_inliers", int, 20, "calibrate: frames with fewer stripe points on the reference "
+          "planes are skipped", min=3, max=100000),
+) + OUTPUT_PARAMS
+
+
+# --- stripe detection -------------------------------------------------------------------------
+@njit(cache=True, nogil=True, parallel=True)
+def _stripe_rows(img, thr, min_peak, max_width, gaussian, out_u, out_peak, out_count):
+    H, W = img.shape
+    K = out_u.shape[1]
+    for y in prange(H):
+        n = 0
+        x = 0
+        while x < W:
+            if img[y, x] <= thr:
+                x += 1
+                continue
+            x0 = x
+            while x < W and img[y, x] > thr:
+                x += 1
+            x1 = x  # run [x0, x1)
+            if x1 - x0 > max_width or n >= K:
+                continue
+            pk = x0
+            for i in range(x0, x1):
+                if img[y, i] > img[y, pk]:
+                    pk = i
+            peak = img[y, pk]
+            if peak < min_peak:
+                continue
+            if gaussian:
+                if pk == 0 or pk == W - 1:
+                    continue
+                a, b, c = img[y, pk - 1], peak, img[y, pk + 1]
+                if a <= 0 or c <= 0:
+                    # the neighbours are at the ambient level: centre of mass of the three
+                    s = max(a, 0.0) + b + max(c, 0.0)
+                    u = pk + (max(c, 0.0) - max(a, 0.0)) / s
+                else:
+                    la, lb, lc = np.log(a), np.log(b), np.log(c)
+                    den = la - 2.0 * lb + lc
+                    off = 0.5 * (la - lc) / den if den < 0 else 0.0
+                    u = pk + min(0.5, max(-0.5, off))
+            else:
+                # centre of mass over the run and one pixel either side (the tails)
+                s = 0.0
+                m = 0.0
+                for i in range(max(0, x0 - 1), min(W, x1 + 1)):
+                    w = max(img[y, i], 0.0)
+                    s += w
+                    m += w * i
+                u = m / s
+            out_u[y, n] = u
+            out_peak[y, n] = peak
+            n += 1
+        out_count[y] = n
+
+
+def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
+                   estimator="centroid", along="rows", max_per_line=8):
+    """Sub-pixel centres of a bright stripe.
+
+    Parameters
+    ----------
+    residual : (H, W) float
+        The frame minus the ambient image (image units).
+    threshold : float
+        Stripe pixels exceed this fraction of the residual's maximum.
+    min_peak : float
+        Runs whose peak residual is lower are dropped (image units).
+    max_width : int
+        Runs wider than this (pixels) are dropped.
+    estimator : str
+        ``centroid`` or ``gaussian``.
+    along : str
+        ``rows``: one centre per run along each row (sub-pixel column); ``columns``: per column
+        (sub-pixel row).
+    max_per_line : int
+        At most this many runs per row / column.
+
+    Returns
+    -------
+    uv : (N, 2) float64
+        Pixel coordinates (u, v) of the centres.
+    peak : (N,) float32
+        Peak residual of each run.
+    """
+    img = np.asarray(residual, np.float32)
+    if img.ndim != 2:
+        raise InputError(f"the stripe image must be (H, W), got {img.shape}")
+    if estimator not in ("centroid", "gaussian"):
+        raise InputError(f"estimator must be centroid or gaussian, got {estimator!r}")
+    if along not in ("rows", "columns"):
+        raise InputError(f"along must be rows or columns, got {along!r}")
+    a = np.ascontiguousarray(img if along == "rows" else img.T)
+    top = float(a.max()) if a.size else 0.0
+    thr = np.float32(max(threshold * top, 1e-12))
+    H = a.shape[0]
+    us = np.full((H, max_per_line), np.nan, np.float64)
+    pk = np.zeros((H, max_per_line), np.float32)
+    cnt = np.zeros(H, np.int64)
+    _stripe_rows(a, thr, np.float32(min_peak), int(max_width), estimator == "gaussian", us, pk, cnt)
+    rows, k = np.nonzero(np.arange(max_per_line)[None, :] < cnt[:, None])
+    u = us[rows, k]
+    uv = np.stack([u, rows.astype(np.float64)], axis=1) if along == "rows" else \
+        np.stack([rows.astype(np.float64), u], axis=1)
+    return uv, pk[rows, k]
+
+
+def scan_direction(camera, plane):
+    """``rows`` when the sheet's image line runs more vertically than horizontally, else
+    ``columns`` (search across the stripe)."""
+    n_cam = camera.R @ np.asarray(plane, np.float64)[:3]
+    return "rows" if abs(n_cam[0]) >= abs(n_cam[1]) else "columns"
+
+
+# --- calibration ------------------------------------------------------------------------------
+def calibrate_sheet(origins, directions, refs, tolerance, min_inliers=20, iterations=300,
+                    seed=0):
+    """Sheet plane from its stripe on known reference planes.
+
+    Parameters
+    ----------
+    origins, directions : (N, 3) float
+        Camera rays of the stripe centres of one frame.
+    refs : list of (4,) planes
+        Reference planes (at least two, not parallel).
+    tolerance : float
+        Inlier distance (metres).
+
+    Returns
+    -------
+    plane : (4,) float64 or None
+        None when fewer than ``min_inliers`` rays support a plane touching two reference
+        planes.
+    inliers : (N,) bool
+        Rays whose point on some reference plane lies on the sheet.
+    """
+    N = len(origins)
+    if len(refs) < 2:
+        raise InputError("calibrating the sheet plane needs at least two reference planes (the "
+                         "rig records desk and back wall in rig_params.reference_planes)")
+    if N < 3:
+        return None, np.zeros(N, bool)
+    cand = np.stack([ray_plane(origins, directions, r) for r in refs], axis=1)  # (N, P, 3)
+    P = len(refs)
+    flat = cand.reshape(-1, 3)
+    ok = np.all(np.isfinite(flat), axis=1)
+    src = np.repeat(np.arange(N), P)
+    which = np.tile(np.arange(P), N)
+    pool = np.nonzero(ok)[0]
+    if len(pool) < 3:
+        return None, np.zeros(N, bool)
+    rng = np.random.default_rng(seed)
+    best, best_n = None, 0
+    for _ in range(iterations):
+        pick = rng.choice(pool, 3, replace=False)
+        if len(set(which[pick])) < 2 or len(set(src[pick])) < 3:
+            continue
+        a, b, c = flat[pick]
+        n = np.cross(b - a, c - a)
+        nn = np.linalg.norm(n)
+        if nn < 1e-12:
+            continue
+        n /= nn
+        dist = np.abs(flat @ n - n @ a)
+        inl = ok & (dist < tolerance)
+        count = len(np.unique(src[inl]))
+        if count > best_n and len(np.unique(which[inl])) >= 2:
+            best, best_n = (n, -n @ a), count
+    if best is None or best_n < min_inliers:
+        return None, np.zeros(N, bool)
+    n, d = best
+    for _ in range(3):
+        dist = np.abs(flat @ n + d)
+        inl = ok & (dist < tolerance)
+        if inl.sum() < 3:
+            break
+        pl, _ = fit_plane(flat[inl])
+        n, d = pl[:3], pl[3]
+    inl_rays = np.zeros(N, bool)
+    inl_rays[src[inl]] = True
+    return np.concatenate([n, [d]]), inl_rays
+
+
+# --- the method -------------------------------------------------------------------------------
+def run_laser(capture, params, progress=None, cancelled=None):
+    """Method ``laser``: PointCloud of every stripe centre of every frame."""
+    cam = capture.camera()
+    idx = frame_indices(capture, cam.name)
+    idx = [i for i in idx if "plane" in capture.frames[i] or params["plane_source"] == "calibrate"]
+    if not idx:
+        raise CaptureError("no frame carries a sheet 'plane'; capture with the laser_sheet rig "
+                           "or use plane_source=calibrate")
+    stack = np.stack([capture.image(i, gray=True) for i in idx]).astype(np.float32)
+    ambient = stack.min(axis=0)
+    colour_img = capture.image(idx[0])
+    mask = object_mask(capture, cam, params.get("use_mask", True))
+    refs = list(reference_planes(capture).values())
+    diag = capture.diagonal or 1.0
+    all_pts, all_cols, all_frame = [], [], []
+    calibrated, skipped = [], 0
+    for n, i in enumerate(idx):
+        check_cancelled(cancelled)
+        fr = capture.frames[i]
+        rig_plane = as_plane(fr["plane"], f"frames[{i}].plane") if "plane" in fr else None
+        along = params["direction"]
+        if along == "auto":
+            along = scan_direction(cam, rig_plane) if rig_plane is not None else "rows"
+        uv, _ = stripe_centres(stack[n] - ambient, params["threshold"], params["min_peak"],
+                               params["max_width"], params["estimator"], along)
+        if len(uv) == 0:
+            continue
+        o, d = cam.pixel_rays(uv)
+        if params["plane_source"] == "calibrate":
+            plane, _ = calibrate_sheet(o, d, refs, params["calibration_tolerance"] * diag,
+                                       params["min_inliers"], seed=i)
+            if plane is None:
+                skipped += 1
+                continue
+            if rig_plane is not None and plane[:3] @ rig_plane[:3] < 0:
+                plane = -plane
+            calibrated.append((i, plane))
+        else:
+            plane = rig_plane
+        pts = ray_plane(o, d, plane)
+        iu = np.clip(np.rint(uv[:, 0]), 0, cam.width - 1).astype(np.int64)
+        iv = np.clip(np.rint(uv[:, 1]), 0, cam.height - 1).astype(np.int64)
+        keep = np.ones(len(pts), bool) if mask is None else mask[iv, iu]
+        all_pts.append(pts[keep])
+        all_cols.append(colour_img[iv[keep], iu[keep]])
+        all_frame.append(np.full(int(keep.sum()), i, np.float32))
+        report(progress, (n + 1) / len(idx), f"stripe {n + 1}/{len(idx)}")
+    if not all_pts:
+        raise InputError("no laser stripe was found in any frame; lower threshold / min_peak or "
+                         "check that the sheet hits the object")
+    pts = np.concatenate(all_pts)
+    cols = np.concatenate(all_cols).astype(np.float32)
+    frame = np.concatenate(all_frame)
+    keep = keep_points(capture, pts, params)
+    cols = cols[keep]
+    if cols.ndim == 1:
+        cols = np.repeat(cols[:, None], 3, axis=1)
+    if len(cols):
+        cols = np.clip(cols / max(float(np.percentile(cols, 99)), 1e-9), 0, 1)
+    cloud = PointCloud(pts[keep], cols, None, {"frame": frame[keep]})
+    cloud.extras = {"camera": cam, "calibrated_planes": calibrated, "frames_skipped": skipped,
+                    "method": "laser"}
+    return cloud
