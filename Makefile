@@ -35,6 +35,7 @@ bench: setup
 	$(PY) -m bench
 
 extension: setup
+	mkdir -p dist
 	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py build --source-dir . --output-dir dist
 
 clean:

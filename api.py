@@ -336,9 +336,11 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     values = m.resolve(mparams)
     settings = _rig_settings(rig, resolution, samples, rparams)
     _check_object_spec(obj, object_name)
+    # import Blender before the output folder exists: an interrupt during bpy's start-up
+    # must not leave a partial folder or a traceback
+    from .addon.capture import capture_rig
+    from .addon.importers import import_result
     with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
-        from .addon.capture import capture_rig
-        from .addon.importers import import_result
         t0 = time.perf_counter()
         _, root = _build_scene(obj, rig, object_name, settings)
         cap_dir = os.path.join(tmp, "capture")

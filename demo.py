@@ -24,7 +24,7 @@ DEMO_ASSET = "demo"
 def _stereo_section(folder, progress, quick):
     """Stereo rig on the demo object: every two-view method side by side."""
     from . import api
-    from .addon import scene, rigs, assets  # scene first: it imports bpy, which bmesh needs
+    from .addon import assets, rigs, scene
     from .addon.capture import capture_rig
     from .addon.importers import import_result
 
@@ -182,6 +182,7 @@ def _sections():
 def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
     """Run the demo and write ``out/report.html`` and ``out/scene.blend``; returns the report path."""
     from .api import _save_blend
+    from .addon import scene  # noqa: F401 - start Blender before the output folder exists
     t0 = time.perf_counter()
     with atomic_folder(out, overwrite=overwrite, what="demo folder") as tmp:
         sections = []

@@ -8,8 +8,8 @@ differently textured ground plane, which the object mask excludes (its ``pass_in
 
 import math
 
+import bpy  # before bmesh: the bpy module makes bmesh importable
 import bmesh
-import bpy
 import numpy as np
 
 from ..core.errors import InputError

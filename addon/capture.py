@@ -181,6 +181,8 @@ def _apply_frame(scene, state, root, frame, target):
         state.set(target, "matrix_world", frame["object_matrix"])
     if frame.get("camera_matrix") is not None:
         state.set(cam, "matrix_world", frame["camera_matrix"])
+    if frame.get("apply") is not None:  # rig hook: e.g. load this frame's projector pattern
+        frame["apply"](scene, state)
     bpy.context.view_layer.update()
 
 
@@ -240,7 +242,10 @@ def _ground_truth(layers, pass_index):
 # --- capture ----------------------------------------------------------------------------------
 def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"):
     """Generator form of :func:`capture_rig`: yields ``(fraction, message)`` before each render,
-    returns the capture folder (``StopIteration.value``). Closing it midway cancels cleanly."""
+    returns the capture folder (``StopIteration.value``). Closing it midway cancels cleanly.
+
+    The object's bounds and surface samples are taken in its rest position (before any frame's
+    ``object_matrix``)."""
     scene = bpy.context.scene
     kind = rigs.rig_kind(root)
     if root.name not in scene.objects:
@@ -281,6 +286,8 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
                 if cam_name in static:
                     w.add_camera(camera_from_blender(static[cam_name], scene, cam_name))
             w.lights = [light_to_dict(light) for light in rigs.rig_lights(root)]
+            if hasattr(module, "projector"):  # rig hook: projector calibration (Camera form)
+                w.projector = module.projector(root, scene)
             _setup_images(scene, state, settings)
             cy = scene.cycles
             w.meta.update(resolution=[scene.render.resolution_x, scene.render.resolution_y],

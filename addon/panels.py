@@ -139,7 +139,9 @@ class SCANLAB_PT_results(_Panel, bpy.types.Panel):
                 except (TypeError, ValueError):
                     metrics = {}
                 col = layout.column(align=True)
-                for k, v in metrics.items():
+                flat = {f"{group} {k}": v for group, d in metrics.items() if isinstance(d, dict)
+                        for k, v in d.items()}
+                for k, v in flat.items():
                     col.label(text=f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
             row = layout.row(align=True)
             for fmt in ("PLY", "OBJ", "GLB"):

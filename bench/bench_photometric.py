@@ -2,8 +2,10 @@
 numpy / scipy baselines on the same input (``python -m bench photometric``).
 
 Figures: photometric stereo on 1024x1024 x 12 lights (target < 0.5 s on 2 cores) against a
-numpy pseudo-inverse; Poisson integration at 512x512 (target < 1 s) against scipy's default
-``spsolve``; Frankot-Chellappa; accuracy of every method on its synthetic scene.
+numpy pseudo-inverse; Poisson integration at 512x512 (target < 1 s), its multigrid-CG solver
+against sparse LU (nested dissection, and scipy's default ``spsolve``); Frankot-Chellappa;
+accuracy of every method on its synthetic scene. Run on a quiet machine: the figures are
+wall-clock times on 2 cores.
 """
 
 import os
@@ -107,9 +109,19 @@ def _spsolve_baseline():
                       shape=(N, N))
     r = np.random.default_rng(0).standard_normal(N)
     r -= r.mean()
+    from scanlab.core.photometric.integrate import nested_dissection, solve_laplacian
+    mask = np.ones((n, n), bool)
+    py, px = np.divmod(np.arange(N), n)
+    t, _ = _best(lambda: solve_laplacian(A.tocsr(), r, py, px, mask), 2)
+    _row("scanlab solve_laplacian (multigrid-CG), 512x512 Laplacian", t)
+    perm = nested_dissection(mask)
+    Ap = A[perm][:, perm].tocsc()
+    t, _ = _best(lambda: spla.splu(Ap, permc_spec="NATURAL",
+                                   options=dict(SymmetricMode=True)).solve(r[perm]), 1)
+    _row("scipy splu, nested-dissection order (the fallback)", t)
     t = time.perf_counter()
     spla.spsolve(A, r)
-    _row("scipy spsolve (COLAMD), 512x512 Laplacian solve only", time.perf_counter() - t)
+    _row("scipy spsolve (default COLAMD order)", time.perf_counter() - t)
 
 
 def bench_calibration():

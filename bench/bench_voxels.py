@@ -19,14 +19,27 @@ from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noq
 from scanlab.core.multiview.views import load_views  # noqa: E402
 
 
+_CPU = {}
+
+
 def _best(fn, repeat=3):
+    """Best wall time of ``repeat`` runs after a warm-up; the CPU time of that run (all
+    threads of this process) goes to ``_CPU["last"]``: on a shared machine it is the better
+    estimate of the unloaded time of serial code."""
     fn()
     best = np.inf
     for _ in range(repeat):
         t = time.perf_counter()
+        c = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t)
+        dt = time.perf_counter() - t
+        if dt < best:
+            best, _CPU["last"] = dt, time.process_time() - c
     return best, out
+
+
+def _cpu():
+    return f"[cpu {_CPU['last']:.2f} s]"
 
 
 def numpy_hull(views, origin, vs, dims):
@@ -48,6 +61,7 @@ def numpy_hull(views, origin, vs, dims):
 
 
 def main():
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     scene = SpherePit(pit_radius=0.5)
     cap = synthetic_capture(scene, rings=((24, 30.0),), width=320, height=240)
     views = load_views(cap)
@@ -57,11 +71,11 @@ def main():
         for cons in (True, False):
             t, occ = _best(lambda: carve_silhouettes(views, origin, vs, dims, conservative=cons))
             print(f"  {res}^3 {'conservative' if cons else 'classic':12s} scanlab {t:7.3f} s "
-                  f"({int(occ.sum())} voxels)")
+                  f"{_cpu()} ({int(occ.sum())} voxels)")
         if res == 128:
             t, ref = _best(lambda: numpy_hull(views, origin, vs, dims), repeat=1)
             occ = carve_silhouettes(views, origin, vs, dims, conservative=False)
-            print(f"  {res}^3 classic      numpy   {t:7.3f} s (agreement "
+            print(f"  {res}^3 classic      numpy   {t:7.3f} s {_cpu()} (agreement "
                   f"{np.mean(ref == occ.astype(bool)):.5f})")
     print("voxel colouring, 21 views of 320x240 above the object (target: 7.6 M voxels < 10 s)")
     cap = synthetic_capture(scene, rings=((21, 45.0),), width=320, height=240)
@@ -71,18 +85,19 @@ def main():
     for sil in (True, False):
         def run():
             cand = carve_silhouettes(views, origin, vs, dims, conservative=False) if sil else None
-            return color_voxels(views, origin, vs, dims, cand, 0.08, 2, sil)
+            return color_voxels(views, origin, vs, dims, cand, 0.02, 2, sil, True, True)
         t, (occ, _, info) = _best(run, repeat=1)
         print(f"  {dims} = {n / 1e6:.2f} M voxels, silhouettes {'on ' if sil else 'off'}: "
-              f"{t:7.3f} s, {info['tested']} photo-tested, {int(occ.sum())} coloured")
+              f"{t:7.3f} s {_cpu()}, {info['tested']} photo-tested, {int(occ.sum())} coloured")
     print("space carving, 24 views of 160x120 on two rings")
     from scanlab.core import registry
-    cap = synthetic_capture(SpherePit(), rings=((12, 40.0), (12, -25.0)))
+    cap = synthetic_capture(SpherePit(pit_radius=0.6, pit_center=(0.0, 0.0, 1.0)),
+                            rings=((12, 40.0), (12, -25.0)))
     m = registry.get("space_carving")
     for res in (64, 96, 128):
-        t, g = _best(lambda: m.run(cap, m.resolve({"resolution": res, "threshold": 0.1})),
-                     repeat=1)
-        print(f"  {res}^3: {t:7.3f} s, {g.extras['passes']} passes, carved {g.extras['carved']}")
+        t, g = _best(lambda: m.run(cap, m.resolve({"resolution": res})), repeat=1)
+        print(f"  {res}^3: {t:7.3f} s {_cpu()}, {g.extras['passes']} passes, carved "
+              f"{g.extras['carved']}")
 
 
 if __name__ == "__main__":

@@ -131,7 +131,8 @@ register_rig("laser_sheet", "one camera and a laser sheet (a point light emittin
           "object, in camera pixels", min=0.05, max=20.0),
     Param("laser_angle_deg", float, 30.0, "angle between camera and laser seen from the object",
           min=2.0, max=80.0),
-    Param("laser_strength", float, 20.0, "laser (point light) power (W)", min=0.0, max=1e7),
+    Param("laser_strength", float, 1000.0, "laser (point light) power (W; only the sheet "
+          "is lit)", min=0.0, max=1e9),
     Param("reference_planes", bool, True, "add a desk under and a wall behind the object (the "
           "calibrate mode needs them)"),
 ))

@@ -65,6 +65,7 @@ class SCANLAB_OT_capture(bpy.types.Operator):
         try:
             root, folder, overwrite = self._prepare(context)
             self._steps = cap_mod.capture_steps(root, folder, overwrite=overwrite)
+            next(self._steps)  # checks (existing folder, rig) happen now, before any render
         except ScanLabError as err:
             return report_error(self, err)
         wm = context.window_manager

@@ -42,41 +42,26 @@ def shared_params():
 
 
 def save_result(result, folder):
-    """Write ``result`` into ``folder``; returns the main file written."""
+    """Write ``result`` into ``folder`` as the command line does; returns the main file."""
+    from ..api import save_result as _save
     os.makedirs(folder, exist_ok=True)
-    kind = result.kind
-    if kind in ("depth", "normals"):
-        result.save(folder)
-        if kind == "depth":
-            path = os.path.join(folder, "result.ply")
-            result.to_points().save(path)
-            return path
-        return os.path.join(folder, "normals.exr")
-    if kind == "voxels":
-        path = os.path.join(folder, "voxels.npz")
-    elif kind == "cameras":
-        path = os.path.join(folder, "points.ply")
-        result.points.save(path)
-        return path
-    else:
-        path = os.path.join(folder, "result.ply")
-    result.save(path)
-    return path
+    files = _save(result, folder)
+    main = "result.ply" if "result.ply" in files or \
+        os.path.isfile(os.path.join(folder, "result.ply")) else (files[0] if files else "")
+    return os.path.join(folder, main) if main else folder
 
 
 def _metrics(result, capture):
+    """The command line's metrics (``surface``: accuracy / completeness, ``depth`` ...)."""
     try:
-        from ..core.metrics import accuracy_completeness
-        surface = capture.surface_points()
-        if surface is None or capture.diagonal is None:
-            return {}
-        pts = result.to_points().points if hasattr(result, "to_points") else \
-            getattr(result, "points", None)
-        if pts is None:
-            pts = result.surface_points().points
-        return accuracy_completeness(pts, surface, capture.diagonal)
-    except Exception:  # noqa: BLE001 - metrics are informative, never a reason to fail
+        from ..api import evaluate_result
+        return evaluate_result(result, capture)
+    except ScanLabError:
         return {}
+
+
+def _plain(o):
+    return o.item() if hasattr(o, "item") else str(o)
 
 
 class _Base:
@@ -113,16 +98,17 @@ class _Base:
         meta = {"scanlab_method": method.name, "scanlab_capture": capture.root or "",
                 "scanlab_params": json.dumps(params, default=str),
                 "scanlab_seconds": round(seconds, 3),
-                "scanlab_metrics": json.dumps(metrics)}
+                "scanlab_metrics": json.dumps(metrics, default=_plain)}
         obj = None
         if self.import_result:
             obj = importers.import_result(result, f"{method.name} result", capture=capture,
                                           metadata=meta)
             item = s.results.add()
             item.object_name, item.method, item.folder = obj.name, method.name, saved
-            item.summary = (f"acc {metrics['accuracy_rel'] * 100:.2f} % diag, "
-                            f"{metrics['within_1pct'] * 100:.0f} % within 1 %"
-                            if "accuracy_rel" in metrics else f"{seconds:.1f} s")
+            surf = metrics.get("surface", {})
+            item.summary = (f"acc {surf['accuracy_rel'] * 100:.2f} % diag, "
+                            f"{surf['within_1pct'] * 100:.0f} % within 1 %"
+                            if "accuracy_rel" in surf else f"{seconds:.1f} s")
             s.results_index = len(s.results) - 1
         s.status = f"{method.name}: {seconds:.1f} s"
         self.report({"INFO"}, f"{method.name} finished in {seconds:.1f} s"

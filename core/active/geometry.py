@@ -87,7 +87,8 @@ def ray_plane(origins, directions, planes):
     with np.errstate(divide="ignore", invalid="ignore"):
         s = num / den
     bad = ~(np.abs(den) > 1e-12 * np.linalg.norm(d, axis=1)) | ~(s > 0)
-    out = o + s[:, None] * d
+    with np.errstate(invalid="ignore"):
+        out = o + s[:, None] * d
     out[bad] = np.nan
     return out
 
@@ -191,6 +192,12 @@ def reference_planes(capture):
     """Known reference planes of a capture (``rig_params.reference_planes``: name -> (a, b, c,
     d)), as a dict of (4,) arrays (empty when the rig records none)."""
     ref = capture.rig_params.get("reference_planes") or {}
+    if isinstance(ref, str):  # Blender rigs store nested values as JSON text
+        import json
+        try:
+            ref = json.loads(ref)
+        except ValueError:
+            raise CaptureError("rig_params.reference_planes is not valid JSON") from None
     if not isinstance(ref, dict):
         raise CaptureError("rig_params.reference_planes must be an object name -> [a, b, c, d]")
     return {str(k): as_plane(v, f"rig_params.reference_planes.{k}") for k, v in ref.items()}

@@ -10,8 +10,10 @@ pixel briefly) is subtracted; along each image row (or column) every run of pixe
 threshold gives one stripe centre, by centre of mass or by a three-point Gaussian fit (the
 vertex of the parabola through the logarithms). Each centre's camera ray meets the sheet plane
 in the point. With ``plane_source = calibrate`` the sheet plane of each frame is estimated
-instead from the stripe's points on the reference planes (RANSAC over the candidate points of
-every plane, then least squares on the inliers).
+instead from the stripe's points on the reference planes: the top and bottom bands of the
+image must see only reference planes (the rig frames the back wall and the desk there), each
+band centre's ray meets its plane, and a plane is fitted (with outlier rejection) through
+the points of at least two planes.
 """
 
 import numpy as np
@@ -39,10 +41,15 @@ PARAMS = (
     Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "
           "from the stripe on the known reference planes (calibrate)",
           choices=("rig", "calibrate")),
-    Param("calibration_tolerance", float, 0.001, "calibrate: inlier distance to the plane "
-          "(fraction of the object's diagonal)", min=1e-6, max=0.1),
-    Param("min_inliers", int, 20, "calibrate: frames with fewer stripe points on the reference "
+    Param("calibration_tolerance", float, 0.001, "calibrate: largest RMS of the stripe points "
+          "on the reference planes about their plane (fraction of the object's diagonal)",
+          min=1e-6, max=0.1),
+    Param("min_inliers", int, 10, "calibrate: frames with fewer stripe points on the reference "
           "planes are skipped", min=3, max=100000),
+    Param("top_band", float, 0.15, "calibrate: the top band of the image (fraction of its "
+          "height) sees only reference planes (the back wall)", min=0.01, max=0.5),
+    Param("bottom_band", float, 0.15, "calibrate: the bottom band sees only reference planes "
+          "(the desk)", min=0.01, max=0.5),
 ) + OUTPUT_PARAMS
 
 
@@ -158,72 +165,49 @@ def scan_direction(camera, plane):
 
 
 # --- calibration ------------------------------------------------------------------------------
-def calibrate_sheet(origins, directions, refs, tolerance, min_inliers=20, iterations=300,
-                    seed=0):
+def calibrate_sheet(origins, directions, refs, tolerance, min_inliers=20):
     """Sheet plane from its stripe on known reference planes.
 
     Parameters
     ----------
     origins, directions : (N, 3) float
-        Camera rays of the stripe centres of one frame.
+        Camera rays of stripe centres that see reference planes only (the image bands).
     refs : list of (4,) planes
-        Reference planes (at least two, not parallel).
+        Reference planes (at least two, not parallel); each ray meets the first one it hits.
     tolerance : float
-        Inlier distance (metres).
+        Points farther than this from the fitted plane (metres) are dropped as outliers;
+        a fit worse than this in RMS gives no plane.
 
     Returns
     -------
     plane : (4,) float64 or None
-        None when fewer than ``min_inliers`` rays support a plane touching two reference
-        planes.
+        None when fewer than ``min_inliers`` points remain or they lie on fewer than two
+        reference planes (a line does not fix a plane).
     inliers : (N,) bool
-        Rays whose point on some reference plane lies on the sheet.
     """
+    from .shadow import nearest_reference
     N = len(origins)
     if len(refs) < 2:
         raise InputError("calibrating the sheet plane needs at least two reference planes (the "
                          "rig records desk and back wall in rig_params.reference_planes)")
+    inl = np.zeros(N, bool)
     if N < 3:
-        return None, np.zeros(N, bool)
-    cand = np.stack([ray_plane(origins, directions, r) for r in refs], axis=1)  # (N, P, 3)
-    P = len(refs)
-    flat = cand.reshape(-1, 3)
-    ok = np.all(np.isfinite(flat), axis=1)
-    src = np.repeat(np.arange(N), P)
-    which = np.tile(np.arange(P), N)
-    pool = np.nonzero(ok)[0]
-    if len(pool) < 3:
-        return None, np.zeros(N, bool)
-    rng = np.random.default_rng(seed)
-    best, best_n = None, 0
-    for _ in range(iterations):
-        pick = rng.choice(pool, 3, replace=False)
-        if len(set(which[pick])) < 2 or len(set(src[pick])) < 3:
-            continue
-        a, b, c = flat[pick]
-        n = np.cross(b - a, c - a)
-        nn = np.linalg.norm(n)
-        if nn < 1e-12:
-            continue
-        n /= nn
-        dist = np.abs(flat @ n - n @ a)
-        inl = ok & (dist < tolerance)
-        count = len(np.unique(src[inl]))
-        if count > best_n and len(np.unique(which[inl])) >= 2:
-            best, best_n = (n, -n @ a), count
-    if best is None or best_n < min_inliers:
-        return None, np.zeros(N, bool)
-    n, d = best
-    for _ in range(3):
-        dist = np.abs(flat @ n + d)
-        inl = ok & (dist < tolerance)
-        if inl.sum() < 3:
+        return None, inl
+    X, which = nearest_reference(origins, directions, refs)
+    ok = which >= 0
+    for _ in range(4):
+        counts = np.bincount(which[ok], minlength=len(refs))
+        if ok.sum() < min_inliers or np.sort(counts)[-2] < max(2, min_inliers // 4):
+            return None, inl
+        plane, rms = fit_plane(X[ok])
+        r = np.abs(X @ plane[:3] + plane[3])
+        new = ok & (r <= max(3.0 * np.median(r[ok]), 0.25 * tolerance))
+        if np.array_equal(new, ok):
             break
-        pl, _ = fit_plane(flat[inl])
-        n, d = pl[:3], pl[3]
-    inl_rays = np.zeros(N, bool)
-    inl_rays[src[inl]] = True
-    return np.concatenate([n, [d]]), inl_rays
+        ok = new
+    if rms > tolerance:
+        return None, inl
+    return plane, ok
 
 
 # --- the method -------------------------------------------------------------------------------
@@ -256,8 +240,11 @@ def run_laser(capture, params, progress=None, cancelled=None):
             continue
         o, d = cam.pixel_rays(uv)
         if params["plane_source"] == "calibrate":
-            plane, _ = calibrate_sheet(o, d, refs, params["calibration_tolerance"] * diag,
-                                       params["min_inliers"], seed=i)
+            band = (uv[:, 1] < params["top_band"] * cam.height - 0.5) | \
+                (uv[:, 1] > (1 - params["bottom_band"]) * cam.height - 0.5)
+            plane, _ = calibrate_sheet(o[band], d[band], refs,
+                                       params["calibration_tolerance"] * diag,
+                                       params["min_inliers"])
             if plane is None:
                 skipped += 1
                 continue

@@ -74,7 +74,7 @@ register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
             "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _photo(0.03) + (
+    params=_GRID + _photo(0.04) + (
         Param("max_passes", int, 10, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "

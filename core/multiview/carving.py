@@ -102,7 +102,7 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
     return carved
 
 
-def carve_space(views, occ, origin, voxel_size, threshold=0.06, min_views=2,
+def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
                 use_silhouettes=True, max_passes=10, min_angle_deg=10.0, best_match=True,
                 chroma=True, progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.

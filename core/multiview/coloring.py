@@ -8,11 +8,13 @@ facets of the hull, which has the same property (it is convex and <= 0 on the ca
 cameras all on one side of a plane it is a plane sweep, for a ring of cameras above the object
 the panoramic layering of the paper.
 
-Each layer is processed at once: every voxel of the layer is projected into every camera, the
-footprint pixels not yet marked in the camera's occlusion map (one bit per pixel) are pooled,
-and the voxel is kept and coloured with their mean when it is seen by at least ``min_views``
-cameras and their standard deviation is at most ``threshold``; then the footprints of the
-kept voxels are marked, which hides what lies behind them from the later layers.
+Each layer (half a voxel thick) is processed at once: every voxel of the layer is projected
+into every camera, the footprint pixels not yet set in the camera's occlusion map (one bit per
+pixel) give the voxel's colour in that camera, and the voxel is kept and coloured with the mean
+when at least ``min_views`` cameras see it and the standard deviation of its colours over
+those cameras is at most ``threshold`` (see ``_photo.consistency`` for the ``best_match`` and
+``shading_invariant`` variants, on by default); then the footprints of the kept voxels are
+set in the occlusion maps, which hides what lies behind them from the later layers.
 """
 
 import numba
@@ -57,34 +59,63 @@ def _hull_distance(ijk, origin, vs, eq, out):
 
 
 @numba.njit(cache=True, nogil=True)
+def _eval_voxel(m, ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits, use_sil,
+                threshold, min_views, allcams, kept, colors, nvis, best, chroma):
+    X = origin[0] + ijk[m, 0] * vs
+    Y = origin[1] + ijk[m, 1] * vs
+    Z = origin[2] + ijk[m, 2] * vs
+    nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size, images,
+                                   masks, bits, use_sil, best, chroma)
+    nvis[m] = max(nv, 0)
+    if nv >= min_views and sd <= threshold:
+        kept[m] = 1
+        colors[m, 0] = r
+        colors[m, 1] = g
+        colors[m, 2] = bl
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept):
+    for q in range(a, b):
+        m = order[q]
+        if kept[m]:
+            mark(c, origin[0] + ijk[m, 0] * vs, origin[1] + ijk[m, 1] * vs,
+                 origin[2] + ijk[m, 2] * vs, vs, R, t, intr, ortho, size, bits)
+
+
+@numba.njit(cache=True, nogil=True)
 def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, size, images,
                   masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
                   chroma):
-    n = R.shape[0]
+    """Layers l0 .. l1 - 1 one after the other, serially (small layers)."""
     for layer in range(l0, l1):
         a = starts[layer]
         b = starts[layer + 1]
-        if a == b:
-            continue
-        for q in prange(a, b):
-            m = order[q]
-            X = origin[0] + ijk[m, 0] * vs
-            Y = origin[1] + ijk[m, 1] * vs
-            Z = origin[2] + ijk[m, 2] * vs
-            nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size,
-                                           images, masks, bits, use_sil, best, chroma)
-            nvis[m] = max(nv, 0)
-            if nv >= min_views and sd <= threshold:
-                kept[m] = 1
-                colors[m, 0] = r
-                colors[m, 1] = g
-                colors[m, 2] = bl
-        for c in prange(n):
-            for q in range(a, b):
-                m = order[q]
-                if kept[m]:
-                    mark(c, origin[0] + ijk[m, 0] * vs, origin[1] + ijk[m, 1] * vs,
-                         origin[2] + ijk[m, 2] * vs, vs, R, t, intr, ortho, size, bits)
+        for q in range(a, b):
+            _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks,
+                        bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
+                        chroma)
+        for c in range(R.shape[0]):
+            _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _sweep_layer_parallel(layer, starts, order, ijk, origin, vs, R, t, intr, ortho, size,
+                          images, masks, bits, use_sil, threshold, min_views, allcams, kept,
+                          colors, nvis, best, chroma):
+    """One large layer: voxels in parallel, then the marks in parallel over cameras."""
+    a = starts[layer]
+    b = starts[layer + 1]
+    for q in prange(a, b):
+        _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits,
+                    use_sil, threshold, min_views, allcams, kept, colors, nvis, best, chroma)
+    for c in prange(R.shape[0]):
+        _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
+
+
+#: Layers with more voxels than this run in parallel; smaller ones serially (a parallel
+#: region costs a thread wake-up, which dominates for small layers on a busy machine).
+PARALLEL_LAYER = 20000
 
 
 def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.06,
@@ -104,8 +135,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
     candidates : (X, Y, Z) bool or uint8, optional
         Voxels to test (default: all of the grid).
     threshold : float
-        Largest standard deviation of the pooled footprint pixels of a kept voxel (linear
-        radiance units, as the images).
+        Largest standard deviation over the cameras of a kept voxel's colour (linear radiance
+        units, as the images).
     min_views : int
         A voxel must be seen (some unoccluded footprint pixel) by this many cameras.
     use_silhouettes : bool
@@ -160,14 +191,28 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
     nvis = np.zeros(len(ijk), np.int32)
     allcams = np.ones(views.n, np.uint8)
     R, t, intr, ortho, size = views.cams()
-    chunk = max(1, nl // 50)
-    for l0 in range(0, nl, chunk):
-        check_cancelled(cancelled)
-        report(progress, l0 / nl, f"voxel colouring: layer {l0} of {nl}")
-        _sweep_layers(l0, min(nl, l0 + chunk), starts, order, ijk, origin, vs, R, t, intr,
-                      ortho, size, views.images, views.masks, bits, bool(use_silhouettes),
-                      float(threshold), int(min_views), allcams, kept, cols, nvis,
-                      bool(best_match), bool(chroma))
+    sizes = np.diff(starts)
+    args = (starts, order, ijk, origin, vs, R, t, intr, ortho, size, views.images, views.masks,
+            bits, bool(use_silhouettes), float(threshold), int(min_views), allcams, kept, cols,
+            nvis, bool(best_match), bool(chroma))
+    layer = 0
+    step = max(1, nl // 50)
+    next_report = 0
+    while layer < nl:
+        if layer >= next_report:
+            check_cancelled(cancelled)
+            report(progress, layer / nl, f"voxel colouring: layer {layer} of {nl}")
+            next_report = layer + step
+        if sizes[layer] > PARALLEL_LAYER:
+            _sweep_layer_parallel(layer, *args)
+            layer += 1
+        else:
+            end = layer
+            while end < nl and end < next_report and sizes[end] <= PARALLEL_LAYER:
+                end += 1
+            end = max(end, layer + 1)
+            _sweep_layers(layer, end, *args)
+            layer = end
     occ = np.zeros(dims, bool)
     dense = np.zeros(dims + (3,), np.float32)
     nv = np.zeros(dims, np.uint8)

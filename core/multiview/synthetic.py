@@ -74,7 +74,8 @@ class SpherePit:
             t = np.where(inside_pit, np.where(through, b2, np.inf), t)
             from_pit = through
         p = o + d * np.where(np.isfinite(t), t, 0.0)[:, None]
-        n = np.where(from_pit[:, None], np.asarray(self.pit_center) - p, p - np.asarray(self.center))
+        n = np.where(from_pit[:, None], np.asarray(self.pit_center) - p,
+                     p - np.asarray(self.center))
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         n[~np.isfinite(t)] = 0.0
         return t, n

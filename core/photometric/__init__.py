@@ -16,14 +16,15 @@ from . import methods as _m
 from .calibration import calibrate_lights, fit_sphere, chrome_directions, diffuse_strengths
 from .example_based import example_based
 from .helmholtz import helmholtz_stereo, reciprocal_pairs
-from .integrate import frankot_chellappa, integrate_normals, poisson_integrate
-from .lambertian import angular_error, photometric_stereo
+from .integrate import (fit_to_bounds, frankot_chellappa, integrate_normals,
+                        poisson_integrate, solve_laplacian)
+from .lambertian import angular_error, photometric_stereo, solve_point_lights
 from .lights import LightArrays, dome_stack
 
 __all__ = ["LightArrays", "angular_error", "calibrate_lights", "chrome_directions",
-           "diffuse_strengths", "dome_stack", "example_based", "fit_sphere",
+           "diffuse_strengths", "dome_stack", "example_based", "fit_sphere", "fit_to_bounds",
            "frankot_chellappa", "helmholtz_stereo", "integrate_normals", "photometric_stereo",
-           "poisson_integrate", "reciprocal_pairs"]
+           "poisson_integrate", "reciprocal_pairs", "solve_laplacian", "solve_point_lights"]
 
 register(Method(
     name="photometric_stereo", family="photometric", rigs=("light_dome",), result="normals",

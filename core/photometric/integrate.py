@@ -14,7 +14,8 @@ chord between their surface points (exactly so on a sphere):
   weighted by ``|m . r| / |r|`` (the cosine of the viewing angle, small at grazing pixels).
 
 The sparse normal equations (a weighted graph Laplacian on the mask's pixels) are solved by
-sparse LU (``scipy.sparse.linalg``). Frankot and Chellappa (1988) project the gradient field
+conjugate gradients with an aggregation-multigrid preconditioner (:func:`solve_laplacian`;
+sparse LU in nested-dissection order as the fallback). Frankot and Chellappa (1988) project the gradient field
 ``p = dz/du, q = dz/dv`` onto integrable ones in the Fourier domain over the whole image
 (zero gradient outside the mask; periodic boundaries), fast but biased at the object's edge.
 
@@ -128,6 +129,74 @@ def nested_dissection(mask, leaf=16):
     return np.argsort(rank, kind="stable")
 
 
+def _aggregation_levels(A, py, px, coarse=4000):
+    """Multigrid hierarchy by 2 x 2 pixel aggregation: [(A_l, 1/diag(A_l), P_l)], coarse LU."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    levels = []
+    while A.shape[0] > coarse and len(levels) < 12:
+        cy, cx = py // 2, px // 2
+        key = cy * (int(cx.max()) + 1) + cx
+        uniq, first, agg = np.unique(key, return_index=True, return_inverse=True)
+        agg = agg.reshape(-1)
+        if len(uniq) == A.shape[0]:
+            break
+        P = sp.csr_matrix((np.ones(len(agg)), (np.arange(len(agg)), agg)),
+                          shape=(len(agg), len(uniq)))
+        levels.append((A, 1.0 / A.diagonal(), P))
+        A = (P.T @ A @ P).tocsr()
+        py, px = cy[first], cx[first]
+    return levels, spla.splu(A.tocsc())
+
+
+def _vcycle(levels, lu, r, level=0, sweeps=2, omega=0.8, boost=1.8):
+    """One symmetric V-cycle (damped Jacobi smoothing, over-corrected piecewise-constant
+    coarse correction): an SPD preconditioner for conjugate gradients."""
+    if level == len(levels):
+        return lu.solve(r)
+    A, dinv, P = levels[level]
+    x = omega * dinv * r
+    for _ in range(sweeps - 1):
+        x += omega * dinv * (r - A @ x)
+    x += boost * (P @ _vcycle(levels, lu, P.T @ (r - A @ x), level + 1, sweeps, omega, boost))
+    for _ in range(sweeps):
+        x += omega * dinv * (r - A @ x)
+    return x
+
+
+def solve_laplacian(A, b, py, px, mask, rtol=1e-9):
+    """Solve the (regularised, SPD) weighted grid Laplacian ``A x = b`` of the mask pixels.
+
+    Conjugate gradients preconditioned by an aggregation multigrid V-cycle (2 x 2 pixel
+    aggregates, damped Jacobi, direct solve below 4000 unknowns); about 15 iterations for a
+    512 x 512 mask. Falls back to sparse LU in nested-dissection order when CG stalls.
+
+    Parameters
+    ----------
+    A : (N, N) scipy.sparse matrix
+    b : (N,) float
+    py, px : (N,) int
+        Row and column of each unknown's pixel.
+    mask : (H, W) bool
+        The pixels (for the fallback's ordering).
+    """
+    import scipy.sparse.linalg as spla
+    n = A.shape[0]
+    if n <= 4000:
+        return spla.splu(A.tocsc()).solve(b)
+    levels, lu = _aggregation_levels(A, py, px)
+    M = spla.LinearOperator(A.shape, matvec=lambda r: _vcycle(levels, lu, r), dtype=np.float64)
+    x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=200)
+    if info == 0 and np.all(np.isfinite(x)):
+        return x
+    perm = nested_dissection(mask)
+    inv = np.empty(n, np.int64)
+    inv[perm] = np.arange(n)
+    Ap = A.tocsc()[perm][:, perm].tocsc()
+    return spla.splu(Ap, permc_spec="NATURAL", options=dict(SymmetricMode=True)).solve(
+        b[perm])[inv]
+
+
 def poisson_integrate(normals_cam, mask, camera, perspective=None):
     """Least-squares integration of camera-frame normals on the mask.
 
@@ -148,7 +217,6 @@ def poisson_integrate(normals_cam, mask, camera, perspective=None):
         NaN outside the mask.
     """
     import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
 
     n, mask = _check(normals_cam, mask, camera)
     persp = camera.model == "perspective" if perspective is None else bool(perspective)
@@ -190,22 +258,17 @@ def poisson_integrate(normals_cam, mask, camera, perspective=None):
     ne = len(a)
     npx = len(pix)
     w2 = wt * wt
-    # normal equations of sum_e w_e^2 (x_b - x_a - r_e)^2 + eps * sum x^2 (a weighted graph
-    # Laplacian), factored by sparse LU in nested-dissection order (fill O(N log N)).
-    # (Eliminating the black half of a red-black colouring first was tried: the 9-point
-    # Schur complement factors no faster with SuperLU.)
+    # normal equations of sum_e w_e^2 (x_b - x_a - r_e)^2 + eps * sum x^2: a weighted graph
+    # Laplacian on the mask's pixels
     diag = np.bincount(ca, w2, npx) + np.bincount(cb, w2, npx)
     eps = 1e-9 * (w2.mean() if ne else 1.0)
     rows = np.concatenate([ca, cb, np.arange(npx)])
     cols = np.concatenate([cb, ca, np.arange(npx)])
     vals = np.concatenate([-w2, -w2, diag + eps])
-    perm = nested_dissection(mask)
-    inv = np.empty(npx, np.int64)
-    inv[perm] = np.arange(npx)
-    A = sp.csc_matrix((vals, (inv[rows], inv[cols])), shape=(npx, npx))
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(npx, npx))
     rvec = np.bincount(cb, w2 * rhs, npx) - np.bincount(ca, w2 * rhs, npx)
-    lu = spla.splu(A, permc_spec="NATURAL", options=dict(SymmetricMode=True))
-    x = lu.solve(rvec[perm])[inv]
+    py, px = np.divmod(pix, w)
+    x = solve_laplacian(A, rvec, py, px, mask)
     out = np.full(h * w, np.nan)
     out[pix] = x
     return out.reshape(h, w)

@@ -432,8 +432,9 @@ def check_window(window, what="window"):
 
 
 def _chunks(H, W, D):
-    """Row ranges of about 30 M pixel-disparities each (progress and cancellation points)."""
-    rows = max(16, int(3e7 // max(1, W * D)))
+    """Row ranges of about 80 M pixel-disparities each (progress and cancellation points;
+    each range is split into 2 strips per thread, whose column sums start afresh)."""
+    rows = max(16, int(8e7 // max(1, W * D)))
     n = max(1, min(16, -(-H // rows)))
     step = -(-H // n)
     return [(y, min(H, y + step)) for y in range(0, H, step)]

@@ -198,6 +198,28 @@ def _jacobi_py(x, b, c, D, alpha, omega, out):
             _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, True)
 
 
+def _gauss_seidel_py(x, b, c, D, alpha, color):
+    """In-place Gauss-Seidel update of the cells with (i + j + k) % 2 == color (red-black)."""
+    nx, ny, nz = x.shape
+    zero = np.zeros(nz, x.dtype)
+    for i in numba.prange(nx):
+        for j in range(ny):
+            xa = x[i - 1, j] if i > 0 else zero
+            xb = x[i + 1, j] if i < nx - 1 else zero
+            xc = x[i, j - 1] if j > 0 else zero
+            xd = x[i, j + 1] if j < ny - 1 else zero
+            xr = x[i, j]
+            Dr = D[i, j]
+            br = b[i, j]
+            for k in range((i + j + color) % 2, nz, 2):
+                s = xa[k] + xb[k] + xc[k] + xd[k]
+                if k > 0:
+                    s += xr[k - 1]
+                if k < nz - 1:
+                    s += xr[k + 1]
+                xr[k] = (br[k] + c * s) / (6.0 * c + alpha * Dr[k])
+
+
 def _restrict_py(f, out):
     """Coarse = P^T fine / 8 with the cell-centred trilinear prolongation P."""
     nx, ny, nz = out.shape
@@ -286,6 +308,7 @@ def _xpby_py(x, beta, y):
         y[i] = x[i] + beta * y[i]
 
 
+_LUMP = True
 _SMALL = 64 ** 3  # below this many cells the serial kernels win (no thread start-up)
 
 
@@ -303,6 +326,7 @@ def _pair(fn):
 
 _apply = _pair(_apply_py)
 _jacobi = _pair(_jacobi_py)
+_gauss_seidel = _pair(_gauss_seidel_py)
 _restrict = _pair(_restrict_py)
 _prolong_add = _pair(_prolong_add_py)
 _dot = _pair(_dot_py)
@@ -314,7 +338,7 @@ _xpby = _pair(_xpby_py)
 class _Hierarchy:
     _omega = 2.0 / 3.0  # damped Jacobi weight
 
-    def __init__(self, n, D0, alpha, smooth=2, coarsest=4):
+    def __init__(self, n, D0, alpha, smooth=1, coarsest=4, lumped=None):
         self.alpha = alpha
         self.smooth = smooth
         self.levels = []
@@ -331,15 +355,19 @@ class _Hierarchy:
                 break
             size //= 2
             Dc = np.zeros((size,) * 3, np.float32)
-            _restrict(D, Dc)
+            # smooth errors see the screening's row sums, not its diagonal: coarse levels
+            # take the lumped (row-sum) screening
+            _restrict(lumped if (level == 0 and lumped is not None) else D, Dc)
             D = Dc
             level += 1
 
-    def _smooth(self, L, b, sweeps):
-        x, t = L["x"], L["t"]
-        for _ in range(sweeps // 2):  # ping-pong, an even number of sweeps ends in x
-            _jacobi(x, b, L["c"], L["D"], self.alpha, self._omega, t)
-            _jacobi(t, b, L["c"], L["D"], self.alpha, self._omega, x)
+    def _smooth(self, L, b, sweeps, reverse=False):
+        """Red-black Gauss-Seidel sweeps (black-red when ``reverse``: the adjoint, so that
+        pre- and post-smoothing together keep the V-cycle symmetric)."""
+        order = (1, 0) if reverse else (0, 1)
+        for _ in range(sweeps):
+            for color in order:
+                _gauss_seidel(L["x"], b, L["c"], L["D"], self.alpha, color)
 
     def vcycle(self, b, out):
         """out = M^-1 b (a symmetric positive definite V-cycle)."""
@@ -349,7 +377,8 @@ class _Hierarchy:
             L = self.levels[lv]
             L["x"][...] = 0.0
             if lv == nl - 1:
-                self._smooth(L, L["b"], 40)
+                self._smooth(L, L["b"], 20)
+                self._smooth(L, L["b"], 20, reverse=True)
                 break
             self._smooth(L, L["b"], self.smooth)
             _apply(L["x"], L["c"], L["D"], self.alpha, L["r"])
@@ -358,7 +387,7 @@ class _Hierarchy:
         for lv in range(nl - 2, -1, -1):
             L = self.levels[lv]
             _prolong_add(self.levels[lv + 1]["x"], L["x"])
-            self._smooth(L, L["b"], self.smooth)
+            self._smooth(L, L["b"], self.smooth, reverse=True)
         out[...] = self.levels[0]["x"]
 
 
@@ -493,7 +522,7 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
     D0 = np.zeros((n, n, n), np.float32)
     _splat_squared(D0, g, w)
     check_cancelled(cancelled)
-    hier = _Hierarchy(n, D0, alpha)
+    hier = _Hierarchy(n, D0, alpha, lumped=s if _LUMP else None)
     zeros = np.zeros((1, 1, 1), np.float32)
 
     def apply_A(x, out):

@@ -113,6 +113,7 @@ def test_calibration_reprojects_positions(captured):
         uv, _ = cam.project(pos[ok])
         vv, uu = np.mgrid[0:cam.height, 0:cam.width]
         err = np.linalg.norm(uv - np.stack([uu[ok], vv[ok]], 1), axis=1)
+        print(f"{cam.name}: Position pass reprojection max {err.max():.2e} px")
         assert err.max() < 0.5, f"{cam.name}: max reprojection error {err.max():.3f} px"
         assert err.mean() < 0.01
 
@@ -150,6 +151,8 @@ def test_left_depth_reprojects_into_right(captured):
     err = np.linalg.norm(located - uv, axis=1)
     good = np.linalg.norm(delta, axis=1) < 1.0  # the linearisation holds near the pixel
     assert good.mean() > 0.95
+    print(f"left->right reprojection: median {np.median(err[good]):.4f} px, 99 % "
+          f"{np.quantile(err[good], 0.99):.4f} px, max {err[good].max():.4f} px")
     assert np.quantile(err[good], 0.99) < 0.5, f"99 % error {np.quantile(err[good], 0.99):.3f} px"
     assert np.median(err[good]) < 0.05
 

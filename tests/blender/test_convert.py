@@ -125,6 +125,7 @@ def test_markers_found_where_projected(empty_scene, fast_render, tmp_path, cfg):
     found, n = _blobs(img, targets)
     assert n == len(targets), f"found {n} blobs, expected {len(targets)}"
     err = np.linalg.norm(found - targets, axis=1)
+    print(f"{cfg['id']}: marker error max {err.max():.3f} px, mean {err.mean():.3f} px")
     assert err.max() < 0.5, f"marker errors {np.round(err, 3)} px"
 
 

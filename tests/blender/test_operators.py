@@ -93,6 +93,9 @@ def test_capture(captured):
     with pytest.raises(RuntimeError, match="already exists"):
         bpy.ops.scanlab.capture(directory=captured)
     assert bpy.ops.scanlab.capture(directory=captured, overwrite=True) == {"FINISHED"}
+    # invoked as from the UI, in the background it blocks and finishes the same way
+    assert bpy.ops.scanlab.capture("INVOKE_DEFAULT", directory=captured,
+                                   overwrite=True) == {"FINISHED"}
 
 
 def test_capture_without_rig(addon):
@@ -133,6 +136,8 @@ def test_reconstruct_and_import(captured, tmp_path):
     assert inside.mean() > 0.95
     assert bpy.ops.scanlab.import_result(filepath=os.path.join(out, "result.ply")) == \
         {"FINISHED"}
+    assert bpy.ops.scanlab.reconstruct("INVOKE_DEFAULT", method="ssd", result_dir="NONE",
+                                       import_result=False) == {"FINISHED"}
     assert bpy.ops.scanlab.import_result(filepath=os.path.join(out, "depth.pfm"),
                                          capture_dir=captured) == {"FINISHED"}
 

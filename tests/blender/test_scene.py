@@ -90,3 +90,12 @@ def test_load_errors(empty_scene, tmp_path):
         load_object(str(tmp_path / "x.fbx"))
     with pytest.raises(ScanLabError, match="neither a file nor a built-in asset.*demo"):
         load_object("teapot")
+
+
+def test_several_meshes_in_one_file_are_joined(empty_scene, tmp_path):
+    path = tmp_path / "two.obj"
+    path.write_text("o a\n" + TRI_OBJ + "o b\nv 5 0 0\nv 6 0 0\nv 5 1 0\nf 4 5 6\n")
+    obj = load_object(str(path))
+    assert len([o for o in bpy.data.objects if o.type == "MESH"]) == 1
+    co = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    assert len(co) == 6 and co[:, 0].max() == pytest.approx(6.0)

@@ -157,11 +157,11 @@ def test_laser_rig_planes(laser_capture, estimator):
 def test_laser_calibrated_planes(laser_capture):
     m = registry.get("laser")
     pc = m.run(laser_capture, m.resolve({"plane_source": "calibrate"}))
-    assert pc.extras["frames_skipped"] <= 4 and len(pc) > 800
-    for i, plane in pc.extras["calibrated_planes"]:
-        true = np.asarray(laser_capture.frames[i]["plane"])
-        assert np.degrees(np.arccos(min(1.0, abs(plane[:3] @ true[:3])))) < 0.3
-    assert acc90(syn.sphere_on_desk(back_wall=0.15), laser_capture, pc.points) < 0.0015
+    assert pc.extras["frames_skipped"] <= 6 and len(pc) > 800
+    ang = [np.degrees(np.arccos(min(1.0, abs(plane[:3] @ np.asarray(
+        laser_capture.frames[i]["plane"])[:3])))) for i, plane in pc.extras["calibrated_planes"]]
+    assert np.median(ang) < 0.1 and max(ang) < 1.5
+    assert acc90(syn.sphere_on_desk(back_wall=0.15), laser_capture, pc.points) < 0.001
 
 
 def test_shadow_times_interpolate():

@@ -104,8 +104,8 @@ def test_space_carving_recovers_the_concavity(cup):
     assert g.extras["carved"][-1] == 0  # converged: the last pass carved nothing
     sd = _sdf_grid(scene, g)
     # true-surface voxels never carved: of the voxels whose centre is 0.5 to 2 voxels inside
-    # the object, fewer than 1 % are carved; the voxels the surface cuts with their centre
-    # less than half a voxel inside are a discretisation matter
+    # the object, fewer than 1 % are carved (measured 0.17 %); the voxels the surface cuts
+    # with their centre less than half a voxel inside are a discretisation matter (~15 %)
     band = (sd <= -0.5 * g.voxel_size) & (sd > -2 * g.voxel_size)
     carved = np.mean(~g.occupancy[band])
     assert carved < 0.01, f"{carved:.2%} of the true-surface voxels were carved"
@@ -115,7 +115,7 @@ def test_space_carving_recovers_the_concavity(cup):
     surf = cap.surface_points()
     r_vh = accuracy_completeness(vh.surface_points().points, surf, cap.diagonal)
     r = accuracy_completeness(g.surface_points().points, surf, cap.diagonal)
-    # measured at 96^3: visual hull 1.10 % / 0.885, space carving 0.96 % / 0.975
+    # measured at 96^3: visual hull 1.10 % / 0.885, space carving 0.97 % / 0.951
     assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.9
     assert r["accuracy_rel"] < r_vh["accuracy_rel"]
     assert r["completeness"] > r_vh["completeness"] + 0.03
@@ -186,6 +186,9 @@ def test_errors(sphere, monkeypatch):
                     object=cap.object, arrays=arrays)
     with pytest.raises(InputError, match=f"silhouette of camera '{name}' is empty"):
         _run("visual_hull", empty)
+    nomask = Capture("ring", cap.cameras, cap.frames, object=cap.object, arrays=cap._arrays)
+    with pytest.raises(CaptureError, match="has no object mask"):
+        _run("visual_hull", nomask, silhouette="mask")
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "1")
     with pytest.raises(MemoryLimitError, match="lower the resolution"):
         _run("visual_hull", cap, resolution=512)

@@ -1,0 +1,84 @@
+"""Laser-sheet rig: one camera and a laser sheet swept across the object.
+
+The laser is a point light whose light node tree emits only near its local ``x = 0`` plane (a
+Gaussian of ``x / -z`` of standard deviation ``sheet_width_px`` camera pixels at the object,
+BLENDER-NOTES); it stands ``laser_angle_deg`` to the right of the camera at the same distance.
+Each step rotates the sheet about the laser's local Y axis (``sweep = rotate``) or moves it
+along its normal (``translate``) over ``sweep_fraction`` of the object's width. A desk under
+the object and a wall behind it are the reference planes of the calibrate mode; the framing
+is widened (x 1.5) so that the top of the image sees the wall and the bottom the desk.
+Frame keys: ``step``, ``plane`` (world [a, b, c, d], unit normal) and ``laser_origin``.
+"""
+
+import math
+
+import numpy as np
+from mathutils import Matrix
+
+from . import DERIVED_PROP, look_matrix, new_camera, new_light, rig_cameras, rig_lights
+from . import _active
+
+FRAME_WIDEN = 1.5
+
+
+def build(root, target, settings):
+    widen = FRAME_WIDEN if settings["reference_planes"] else 1.0
+    centre, d, lo, hi = _active.frame_target(target, settings, widen)
+    radius = float(np.max(hi - lo)) / 2.0
+    root.matrix_world = Matrix.Translation(centre.tolist())
+    root.empty_display_size = d * 0.05
+    new_camera(root, "camera", 0, look_matrix(_active.view_dir() * d, [0.0, 0.0, 0.0]),
+               settings["focal_mm"], clip_end=max(100.0, 20.0 * d), clip_start=min(0.1, d / 100))
+    ldir = _active.view_dir(azimuth_deg=settings["laser_angle_deg"])
+    laser = new_light(root, "laser", 0, "POINT", look_matrix(ldir * d, [0.0, 0.0, 0.0]),
+                      settings["laser_strength"])
+    sigma_tan = settings["sheet_width_px"] / _active.focal_px(settings)
+    _active.sheet_light(laser, sigma_tan)
+    derived = {"distance": d, "radius": radius, "sheet_sigma_rad": sigma_tan}
+    if settings["reference_planes"]:
+        planes = _active.add_desk_and_wall(root, centre, lo, hi, radius)
+        derived["reference_planes"] = _active.reference_planes_json(planes)
+    root[DERIVED_PROP] = derived
+
+
+def _step_matrices(root):
+    """Local (rig-frame) matrices of the laser at each step."""
+    laser = rig_lights(root)[0]
+    base = laser.matrix_basis.copy()
+    n = int(root["steps"])
+    half = float(root["sweep_fraction"]) * float(root[DERIVED_PROP]["radius"])
+    d = float(root[DERIVED_PROP]["distance"])
+    out = []
+    for i in range(n):
+        f = (i / (n - 1) - 0.5) if n > 1 else 0.0
+        if root["sweep"] == "rotate":
+            out.append(base @ Matrix.Rotation(2.0 * f * math.atan(half / d), 4, "Y"))
+        else:
+            out.append(base @ Matrix.Translation((2.0 * f * half, 0.0, 0.0)))
+    return out
+
+
+def _apply(laser, matrix):
+    def apply(scene, state):
+        state.set(laser, "matrix_basis", matrix)
+    return apply
+
+
+def frames(root):
+    cam = rig_cameras(root)[0]
+    laser = rig_lights(root)[0]
+    R0 = np.array(root.matrix_world, dtype=np.float64)
+    out = []
+    for i, m in enumerate(_step_matrices(root)):
+        W = R0 @ np.array(m, dtype=np.float64)
+        o = W[:3, 3]
+        nrm = W[:3, 0] / np.linalg.norm(W[:3, 0])
+        plane = [*nrm.tolist(), float(-nrm @ o)]
+        out.append({"camera": cam, "lights": [laser], "object_matrix": None,
+                    "keys": {"step": i, "plane": plane, "laser_origin": o.tolist()},
+                    "name": f"step_{i:04d}", "apply": _apply(laser, m)})
+    return out
+
+
+def prepare(root, scene, state, settings):
+    _active.dim_world(scene, state)

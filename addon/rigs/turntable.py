@@ -1,0 +1,80 @@
+"""Turntable rig: the object turned through ``views`` equal angles in front of one camera.
+
+The capture records the equivalent cameras: one camera object moved, for each frame, to the
+pose the fixed camera has relative to the turned object (``camera_matrix``), each pose its own
+camera ``view_NNN`` in capture.json (and ``view_2NNN`` for the optional second ring at
+``second_elevation_deg``). Angle ``a`` of the table is the camera at azimuth ``-a`` about the
+vertical axis through the object's bounding-box centre (:func:`core.multiview.layout.
+turntable_eyes`), so the key light stays fixed relative to the object, as with a light that
+turns with the table. The distance is ``distance``, or the smallest at which the object
+(scaled by ``margin``) fits in every view. Every view gets ground truth (object masks for the
+silhouettes) unless the rig is given its own list.
+"""
+
+import math
+
+import numpy as np
+from mathutils import Matrix
+
+from . import DERIVED_PROP, GT_PROP, SENSOR_MM, look_matrix, new_camera, new_light, \
+    rig_cameras, target_bounds, target_points
+from ...core.errors import InputError
+from ...core.multiview.layout import turntable_eyes
+from ..convert import fov_half_angles
+
+NAME_FORMAT = "view_{:03d}"
+
+
+def _fit(target, settings):
+    lo, hi = target_bounds(target)
+    centre = (lo + hi) / 2.0
+    pts = (target_points(target) - centre) * settings["margin"]
+    radius = float(np.linalg.norm(pts, axis=1).max())
+    if radius <= 0:
+        raise InputError(f"object {target.name!r} has no extent to turn")
+    hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM, settings["resolution_x"],
+                             settings["resolution_y"])
+    distance = settings["distance"] or radius / math.sin(min(hx, hy))
+    if distance <= radius:
+        raise InputError(f"distance {distance:.3g} m puts the camera inside the object "
+                         f"(radius {radius:.3g} m with the margin); increase it or set 0")
+    return centre, radius, distance
+
+
+def build(root, target, settings):
+    """One camera (moved per frame) and a key light fixed relative to the object."""
+    centre, radius, distance = _fit(target, settings)
+    root.matrix_world = Matrix.Translation(centre.tolist())
+    root.empty_display_size = radius * 0.25
+    eyes, angles = turntable_eyes(settings["views"], settings["elevation_deg"], distance,
+                                  (0.0, 0.0, 0.0), settings["second_ring"],
+                                  settings["second_elevation_deg"])
+    new_camera(root, "turntable", 0, look_matrix(eyes[0], (0.0, 0.0, 0.0)), settings["focal_mm"],
+               clip_end=max(100.0, 20.0 * distance), clip_start=min(0.1, distance / 100.0),
+               display_size=0.15 * distance)
+    root[DERIVED_PROP] = {"distance": distance, "radius": radius, "centre": centre.tolist()}
+    root["scanlab_path"] = np.concatenate([eyes, angles[:, None]], axis=1).ravel().tolist()
+    if not str(root.get(GT_PROP, "")).strip():
+        root[GT_PROP] = "all"  # the silhouette methods need every view's object mask
+    key = np.array([-0.4, -0.5, 1.0])
+    key /= np.linalg.norm(key)
+    new_light(root, "key", 0, "SUN", look_matrix(key * distance, [0.0, 0.0, 0.0]), 3.0,
+              angle=math.radians(2.0))
+
+
+def frames(root):
+    """One frame per table angle (and ring); each pose is its own camera in the capture."""
+    cams = rig_cameras(root)
+    path = np.asarray(root["scanlab_path"], dtype=np.float64).reshape(-1, 4)
+    M = Matrix(np.array(root.matrix_world, dtype=np.float64).tolist())
+    n = len(path)
+    per_ring = int(root.get("views", n)) or n
+    out = []
+    for i, row in enumerate(path):
+        ring, k = divmod(i, per_ring)
+        name = NAME_FORMAT.format(k + 2000 * ring) if ring else NAME_FORMAT.format(k)
+        out.append({"camera": cams[0], "lights": None, "object_matrix": None,
+                    "camera_matrix": M @ look_matrix(row[:3], (0.0, 0.0, 0.0)),
+                    "camera_name": name, "name": name,
+                    "keys": {"angle": float(row[3]), "ring": ring}})
+    return out
