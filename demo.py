@@ -158,8 +158,10 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
 RIG_SECTIONS = [
     ("turntable", "cup", {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
      "Volumetric multi-view: turntable", "A textured cup on a turntable; voxel methods."),
-    ("light_dome", "sphere", {"resolution_x": 128, "resolution_y": 128, "samples": 1},
-     "Photometric stereo: light dome", "One camera, a dome of distant lights."),
+    ("light_dome", "suzanne", {"resolution_x": 200, "resolution_y": 150, "samples": 4,
+                               "reference_spheres": True},
+     "Photometric methods: light dome", "One camera, a dome of 12 distant lights, a chrome "
+     "sphere and a diffuse reference sphere in view."),
     ("orbit", DEMO_ASSET, {"frames": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
      "Structure from motion: orbit", "One camera orbiting the demo object; the true poses are "
      "ground truth only."),

@@ -80,6 +80,8 @@ def main():
     t0 = time.perf_counter()
     ours = bundle_adjust(*args, **kw)
     t_ours = time.perf_counter() - t0
+    print(f"ours: {t_ours:.2f} s, cost {ours.cost:.6g} after {ours.iterations} iterations "
+          "(compiled before timing)", flush=True)
 
     # --- scipy: same model, same start, same cost ---
     x0 = np.concatenate([np.concatenate([np.array([rotation_to_axis_angle(R) for R in Rs0]),
@@ -99,7 +101,7 @@ def main():
         A[2 * rows, n_c * 9 + pi * 3 + s] = 1
         A[2 * rows + 1, n_c * 9 + pi * 3 + s] = 1
     t0 = time.perf_counter()
-    sp = least_squares(fun, x0, jac_sparsity=A, x_scale="jac", ftol=1e-10, method="trf",
+    sp = least_squares(fun, x0, jac_sparsity=A, x_scale="jac", ftol=1e-8, method="trf",
                        tr_solver="lsmr")
     t_sp = time.perf_counter() - t0
     cost_sp = 0.5 * np.sum(fun(sp.x) ** 2)

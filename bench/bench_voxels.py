@@ -80,7 +80,7 @@ def main():
     print("voxel colouring, 21 views of 320x240 above the object (target: 7.6 M voxels < 10 s)")
     cap = synthetic_capture(scene, rings=((21, 45.0),), width=320, height=240)
     views = load_views(cap)
-    origin, vs, dims = grid_from_bounds(*cap.bounds, 197, 0.05)
+    origin, vs, dims = grid_from_bounds(*cap.bounds, 200, 0.05)
     n = int(np.prod(dims))
     for sil in (True, False):
         def run():

@@ -58,7 +58,8 @@ def add_plane(root, name, centre_local, normal, size, albedo=0.5):
     if np.dot(np.cross(np.subtract(verts[1], verts[0]), np.subtract(verts[2], verts[0])), n) < 0:
         me.flip_normals()
     mat = bpy.data.materials.new(f"ScanLab {name}")
-    mat.use_nodes = True
+    if mat.node_tree is None:  # Blender < 5 starts materials without nodes
+        mat.use_nodes = True
     nt = mat.node_tree
     for node in list(nt.nodes):
         nt.nodes.remove(node)

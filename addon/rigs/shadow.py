@@ -23,10 +23,10 @@ from . import _active
 
 ELEVATION_DEG = 30.0
 FRAME_WIDEN = 1.6
-LAMP_ELEVATION_DEG = 45.0
+LAMP_ELEVATION_DEG = 60.0
 LAMP_AZIMUTH_DEG = -75.0
-LAMP_DISTANCE = 4.5
-STICK_HEIGHT = 0.6
+LAMP_DISTANCE = 6.0
+STICK_HEIGHT = 0.55
 STICK_WIDTH = 0.15  # of the object radius
 
 
@@ -70,9 +70,9 @@ def build(root, target, settings):
     L = lamp_local
     xs = []
     wall_y = planes.get("wall", [0, -1, 0, 0])[3] - centre[1]
-    for X in (np.array([-3.0 * radius, 0.0, z0]), np.array([3.0 * radius, 0.0, z0]),
-              np.array([-3.0 * radius, wall_y, z0 + 3.0 * radius]),
-              np.array([3.0 * radius, wall_y, z0 + 3.0 * radius])):
+    zw = min(z0 + 2.0 * radius, h - 0.3 * radius)
+    for X in (np.array([-2.5 * radius, 0.0, z0]), np.array([2.5 * radius, 0.0, z0]),
+              np.array([-2.5 * radius, wall_y, zw]), np.array([2.5 * radius, wall_y, zw])):
         s = (L[2] - h) / (L[2] - X[2])
         xs.append(L[0] + s * (X[0] - L[0]) - w / 2)
     root[DERIVED_PROP] = {"distance": d, "radius": radius, "stick_height": float(h),

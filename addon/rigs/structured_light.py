@@ -64,9 +64,15 @@ def frames(root):
     return out
 
 
+#: Pixel filter width (px) of the images: a narrow footprint keeps the albedo texture inside a
+#: pixel from pulling the decoded phase (1.5 px, Blender's default, biases it by ~0.3 px).
+FILTER_WIDTH = 0.5
+
+
 def prepare(root, scene, state, settings):
     _active.dim_world(scene, state, 0.0)
     state.set(scene.render, "use_persistent_data", False)
+    state.set(scene.cycles, "filter_width", FILTER_WIDTH)
 
 
 def projector(root, scene):

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..errors import CaptureError, InputError
-from ..progress import check_cancelled, report, subrange
+from ..progress import check_cancelled, report
 from ..registry import Param
 from ..results import PointCloud
 from .common import OUTPUT_PARAMS, frame_indices, keep_points, object_mask

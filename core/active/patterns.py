@@ -137,13 +137,11 @@ def _decode_gray(pos, neg, white, black, min_contrast, min_bit, code, margin, va
             if not rng > min_contrast:
                 valid[y, x] = False
                 continue
-            g = 0
             b = 0
             worst = np.float32(1e30)
             for k in range(n):
                 d = pos[k, y, x] - neg[k, y, x]
                 bit = 1 if d > 0 else 0
-                g = (g << 1) | bit
                 b = (b << 1) | (bit ^ (b & 1))
                 m = abs(d) / rng
                 if m < worst:

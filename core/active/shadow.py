@@ -34,7 +34,11 @@ PARAMS = (
     Param("top_band", float, 0.12, "height of the top reference band (fraction of the image "
           "height) that sees only a reference plane", min=0.01, max=0.5),
     Param("bottom_band", float, 0.12, "height of the bottom reference band", min=0.01, max=0.5),
-    Param("max_plane_rms", float, 0.002, "frames whose edge points fit their plane worse than "
+    Param("plane_degree", int, 3, "the shadow planes over time are smoothed by a polynomial "
+          "of this degree fitted to the frames' planes (fills frames without one; the stick "
+          "moves steadily); -1 = use each frame's own plane, interpolated across gaps",
+          min=-1, max=9),
+    Param("max_plane_rms", float, 0.01, "frames whose edge points fit their plane worse than "
           "this (fraction of the object's diagonal) get no plane", min=1e-6, max=1.0),
 ) + OUTPUT_PARAMS
 
@@ -185,6 +189,54 @@ def shadow_planes(capture, cam, ts, params):
     return planes
 
 
+def smooth_planes(planes, degree=3):
+    """Planes over time with consistent signs, gaps filled and (``degree`` >= 0) smoothed.
+
+    Parameters
+    ----------
+    planes : (T, 4) float
+        Per-frame planes, NaN rows where none.
+    degree : int
+        Polynomial degree of a robust least-squares fit of each component over time; -1 only
+        fills gaps by linear interpolation.
+
+    Returns
+    -------
+    (T, 4) float64 unit-normal planes (NaN outside the frames that had planes).
+    """
+    P = np.array(planes, np.float64)
+    ok = np.all(np.isfinite(P), axis=1)
+    idx = np.nonzero(ok)[0]
+    out = np.full_like(P, np.nan)
+    if len(idx) < 2:
+        out[ok] = P[ok]
+        return out
+    for a, b in zip(idx[:-1], idx[1:]):  # consistent orientation along time
+        if P[b, :3] @ P[a, :3] < 0:
+            P[b] = -P[b]
+    t = np.arange(len(P), dtype=np.float64)
+    span = slice(idx[0], idx[-1] + 1)
+    if degree < 0 or len(idx) <= degree + 1:
+        for k in range(4):
+            out[span, k] = np.interp(t[span], idx, P[idx, k])
+    else:
+        use = idx
+        tc = (t - t[idx].mean()) / max(1.0, np.ptp(t[idx]))
+        for _ in range(3):
+            coef = [np.polyfit(tc[use], P[use, k], degree) for k in range(4)]
+            fit = np.stack([np.polyval(c, tc[idx]) for c in coef], axis=1)
+            res = np.linalg.norm(fit - P[idx], axis=1)
+            mad = np.median(res) * 1.4826 + 1e-12
+            new = idx[res <= 3.0 * mad]
+            if len(new) <= degree + 1 or np.array_equal(new, use):
+                break
+            use = new
+        for k in range(4):
+            out[span, k] = np.polyval(coef[k], tc[span])
+    out /= np.linalg.norm(out[:, :3], axis=1, keepdims=True)
+    return out
+
+
 def run_shadow_scan(capture, params, progress=None, cancelled=None):
     """Method ``shadow_scan``: PointCloud (with normals) of the pixels the shadow swept."""
     cam = capture.camera()
@@ -195,7 +247,8 @@ def run_shadow_scan(capture, params, progress=None, cancelled=None):
     rng = float(np.max(stack.max(axis=0) - stack.min(axis=0)))
     ts, imin, imax = shadow_times(stack, params["min_contrast"] * rng)
     report(progress, 0.3, "shadow times")
-    planes = shadow_planes(capture, cam, ts, params)
+    raw = shadow_planes(capture, cam, ts, params)
+    planes = smooth_planes(raw, params.get("plane_degree", 3))
     report(progress, 0.7, "shadow planes")
     # plane of each pixel's shadow time: interpolate the neighbouring frames' planes
     valid = np.isfinite(ts)
@@ -219,4 +272,5 @@ def run_shadow_scan(capture, params, progress=None, cancelled=None):
     pts = pts.reshape(cam.height, cam.width, 3)
     report(progress, 0.9, "triangulated")
     return grid_cloud(capture, cam, pts, valid, imax, params,
-                      extras={"shadow_time": ts, "planes": planes, "method": "shadow_scan"})
+                      extras={"shadow_time": ts, "planes": planes, "frame_planes": raw,
+                              "method": "shadow_scan"})

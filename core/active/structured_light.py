@@ -13,7 +13,7 @@ unwrapped with the Gray-code column, then the same ray-plane triangulation.
 
 import numpy as np
 
-from ..errors import CaptureError, InputError
+from ..errors import CaptureError
 from ..progress import check_cancelled, report
 from ..registry import Param
 from ..stereo.triangulate import triangulate_midpoint

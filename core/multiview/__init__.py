@@ -45,6 +45,9 @@ def _photo(threshold):
         Param("shading_invariant", bool, True, "compare brightness-normalised colours "
               "(robust at edges between differently lit faces, and to lights that turn with "
               "a turntable)"),
+        Param("max_shading_ratio", float, 3.0, "with shading_invariant: a voxel whose "
+              "brightness differs between cameras by more than this factor is inconsistent "
+              "anyway (so textures of one hue still carve; 0 = off)", min=0.0, max=100.0),
     )
 
 

@@ -22,7 +22,7 @@ MARK = 0.8660254037844386
 
 @numba.njit(cache=True, nogil=True)
 def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil,
-                best=False, chroma=False):
+                best=False, chroma=False, max_ratio=3.0):
     """Statistics of the unoccluded footprint pixels of the voxel centred at (X, Y, Z).
 
     Parameters
@@ -41,7 +41,12 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         Compare colours after dividing each camera's colour by its brightness (then scaling
         back by the mean brightness, so ``std`` keeps radiance units): insensitive to the
         shading difference between two faces that meet inside one voxel (an edge such as a
-        cup's rim) and to light that turns with a turntable.
+        cup's rim) and to light that turns with a turntable. Brightness still counts through
+        ``max_ratio``.
+    max_ratio : float
+        With ``chroma``: a voxel whose brightness differs between cameras by more than this
+        factor (on brightness + 0.02) is inconsistent whatever its chromaticity (``std`` is
+        returned as infinity), so that textures of one hue still carve.
 
     Returns
     -------
@@ -63,6 +68,8 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     q2 = 0.0
     nviews = 0
     lsum = 0.0
+    lmin = 1e300
+    lmax = 0.0
     spans = np.empty((n, 4), np.int64) if best else np.empty((1, 4), np.int64)
     seen = np.zeros(n, np.uint8) if best else np.zeros(1, np.uint8)
     for c in range(n):
@@ -120,6 +127,8 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         if chroma:
             lum = (r + g + b) / 3.0
             lsum += lum
+            lmin = min(lmin, lum)
+            lmax = max(lmax, lum)
             k = 1.0 / max(lum, 1e-6)
             r *= k
             g *= k
@@ -184,7 +193,10 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
            + max(q2 / nviews - m2 * m2, 0.0)) / 3.0
     if chroma:
         lm = lsum / nviews
-        return nviews, math.sqrt(var) * lm, m0 * lm, m1 * lm, m2 * lm
+        sd = math.sqrt(var) * lm
+        if max_ratio > 0.0 and (lmax + 0.02) > max_ratio * (lmin + 0.02):
+            sd = math.inf
+        return nviews, sd, m0 * lm, m1 * lm, m2 * lm
     return nviews, math.sqrt(var), m0, m1, m2
 
 

@@ -44,7 +44,7 @@ def _is_surface(occ, i, j, l):
 
 @numba.njit(cache=True, nogil=True)
 def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images, masks, bits,
-           use_sil, threshold, min_views, lead, best, chroma):
+           use_sil, threshold, min_views, lead, best, chroma, max_ratio):
     dims = occ.shape
     nk = dims[axis]
     n1 = dims[1] if axis == 0 else dims[0]
@@ -78,7 +78,8 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
                     continue
                 nv, sd, r, g, b = consistency(origin[0] + i * vs, origin[1] + j * vs,
                                               origin[2] + l * vs, vs, active, R, t, intr, ortho,
-                                              size, images, masks, bits, use_sil, best, chroma)
+                                              size, images, masks, bits, use_sil, best, chroma,
+                                              max_ratio)
                 if nv < 0 or (nv >= min_views and sd > threshold):
                     flag[p, q] = 1
         for p in range(n1):
@@ -104,7 +105,7 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
 
 def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
                 use_silhouettes=True, max_passes=10, min_angle_deg=10.0, best_match=True,
-                chroma=True, progress=None, cancelled=None):
+                chroma=True, max_ratio=3.0, progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters
@@ -135,6 +136,8 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
         than by its footprint mean.
     chroma : bool
         Compare brightness-normalised colours (see ``_photo.consistency``).
+    max_ratio : float
+        With ``chroma``: largest brightness ratio between cameras of a kept voxel.
 
     Returns
     -------
@@ -159,7 +162,7 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
             total += _sweep(occ, axis, sign, origin, float(voxel_size), views.centers, R, t,
                             intr, ortho, size, views.images, views.masks, bits,
                             bool(use_silhouettes), float(threshold), int(min_views), lead,
-                            bool(best_match), bool(chroma))
+                            bool(best_match), bool(chroma), float(max_ratio))
         carved.append(int(total))
         if total == 0:
             break
@@ -209,6 +212,7 @@ def space_carving(capture, params, progress=None, cancelled=None):
                        params["use_silhouettes"], params["max_passes"],
                        params.get("min_angle_deg", 10.0), params.get("best_match", True),
                        params.get("shading_invariant", True),
+                       params.get("max_shading_ratio", 3.0),
                        progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
     occ = occ.view(bool)
     if not occ.any():

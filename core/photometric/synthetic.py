@@ -238,7 +238,7 @@ def shade(points, normals, mask, view, lights, albedo=0.8, brdf="lambert", ks=0.
     return out
 
 
-def dome_directions(n=12, elevation_min=20.0, elevation_max=70.0, axis=(0, 0, 1), seed=None):
+def dome_directions(n=12, elevation_min=20.0, elevation_max=70.0, axis=(0, 0, 1)):
     """(n, 3) unit directions on a hemisphere around ``axis``: rings of elevations between
     the bounds (degrees above the plane perpendicular to ``axis``), azimuths staggered."""
     axis = np.asarray(axis, np.float64)
@@ -373,11 +373,9 @@ def bumpy_plane(size=128, n_lights=12, cast_shadows=True, albedo=0.6, brdf="lamb
     shadows = heightfield_shadows(cam, np.where(mask[..., None], pts, 0), mask, lights) \
         if cast_shadows else None
     rng = np.random.default_rng(seed)
-    rho = np.full(mask.shape, albedo)
-    if albedo is not None:
-        yy, xx = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
-        rho = albedo * (1 + 0.25 * np.sin(xx / 7.0 + rng.uniform(0, 6)) *
-                        np.cos(yy / 9.0 + rng.uniform(0, 6)))
+    yy, xx = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+    rho = albedo * (1 + 0.25 * np.sin(xx / 7.0 + rng.uniform(0, 6)) *
+                    np.cos(yy / 9.0 + rng.uniform(0, 6)))
     geo = obj >= 0
     imgs = shade(pts, nrm, geo, view_vectors(cam, pts), lights, rho, brdf, ks, shininess,
                  None if shadows is None else shadows & mask[None])

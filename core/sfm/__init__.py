@@ -27,7 +27,13 @@ _TRACKING = (
 
 register(Method(
     name="factorization", family="sfm", rigs=("orbit",), result="cameras",
-    params=_TRACKING, run=run_factorization, label="Factorization (Tomasi-Kanade)",
+    params=_TRACKING + (
+        Param("camera_model", str, "affine", "affine: Tomasi-Kanade with the metric upgrade "
+              "(orthographic or distant cameras); perspective: Sturm-Triggs iterated "
+              "projective depths on the largest complete block, upgraded with the intrinsics, "
+              "then resection and intersection", choices=("affine", "perspective")),
+    ),
+    run=run_factorization, label="Factorization (Tomasi-Kanade / Sturm-Triggs)",
     summary="KLT tracks, affine factorization of the measurement matrix (rank-3 SVD) with the "
             "metric upgrade from the orthonormality of the camera rows; missing data by the "
             "largest complete block, then resection and intersection"))
@@ -36,8 +42,9 @@ register(Method(
     name="bundle_adjustment", family="sfm", rigs=("orbit",), result="cameras",
     params=_TRACKING + (
         Param("init", str, "incremental", "start from an incremental two-view reconstruction "
-              "(essential matrix, PnP, triangulation) or from the factorization",
-              choices=("incremental", "factorization")),
+              "(essential matrix, PnP, triangulation), from the affine factorization, or from "
+              "the Sturm-Triggs perspective factorization",
+              choices=("incremental", "factorization", "sturm_triggs")),
         Param("refine_focal", bool, False, "also estimate the focal length (always on when the "
               "rig's intrinsics are not known)"),
         Param("refine_distortion", bool, False, "also estimate radial distortion k1, k2"),

@@ -185,9 +185,10 @@ def _intersect(M, a, uv, vis, known_cam):
     m = (vis & known_cam[:, None]).astype(np.float64)          # (F, N)
     Mz = np.where(known_cam[:, None, None], M, 0.0)
     az = np.where(known_cam[:, None], a, 0.0)
-    MtM = np.einsum("fn,fki,fkj->nij", m, Mz, Mz)
-    r = np.nan_to_num(uv) - az[:, None, :]
-    Mtb = np.einsum("fn,fki,fnk->ni", m, Mz, r)
+    MM = np.einsum("fki,fkj->fij", Mz, Mz).reshape(len(M), 9)
+    MtM = (m.T @ MM).reshape(-1, 3, 3)
+    r = (np.nan_to_num(uv) - az[:, None, :]) * m[..., None]
+    Mtb = np.einsum("fki,fnk->ni", Mz, r, optimize=True)
     ok = (m.sum(0) >= 2) & (np.linalg.det(MtM) > 1e-12 * np.maximum(
         np.einsum("nii->n", MtM) ** 3, 1e-300))
     S = np.full((uv.shape[1], 3), np.nan)
@@ -381,7 +382,9 @@ def sturm_triggs(x, iterations=20):
         U, sv, Vt = np.linalg.svd(W, full_matrices=False)
         Pn = (U[:, :4] * sv[:4]).reshape(F, 3, 4)
         X = Vt[:4].T
-        lam = np.einsum("fk,nk->fn", Pn[:, 2], X)
+        PX = np.einsum("fik,nk->fni", Pn, X)
+        # the depth that best explains the rank-4 fit: least squares along each image ray
+        lam = np.sum(PX * xn, axis=2) / np.sum(xn * xn, axis=2)
     P = np.linalg.solve(T, Pn)                        # undo the normalization
     return P, X, lam
 

@@ -159,11 +159,44 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
     vis_init[:, outl] = False                     # RANSAC outliers wait for later views
     _triangulate_new(K, Rs, ts, placed, uv, vis_init, X, min_angle_deg, max_err_px)
     order = list(range(second + 1, F)) + list(range(second - 1, 0, -1))
+    grow_reconstruction(uv, K, Rs, ts, X, placed, order, min_angle_deg, max_err_px, ba_every,
+                        huber_px, progress, cancelled)
+    return Rs, ts, X, placed
+
+
+def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
+                        max_err_px=4.0, ba_every=10, huber_px=1.0, progress=None,
+                        cancelled=None):
+    """Place further frames by PnP and triangulate new tracks (arrays updated in place).
+
+    Parameters
+    ----------
+    uv : (F, N, 2) track matrix (pixels, NaN missing)
+    K : (3, 3)
+    Rs : (F, 3, 3), ts : (F, 3), X : (N, 3), placed : (F,) bool
+        The reconstruction so far (NaN where unknown); written in place.
+    order : sequence of int, optional
+        Frames to try, in order (default: outwards from the placed frames, forwards first).
+    ba_every : int
+        A short bundle adjustment after this many newly placed frames (0 = never).
+
+    Returns
+    -------
+    placed : (F,) bool
+    """
+    F = uv.shape[0]
+    vis = np.all(np.isfinite(uv), axis=2)
+    if order is None:
+        idx = np.nonzero(placed)[0]
+        order = list(range(idx.max() + 1, F)) + list(range(idx.min() - 1, -1, -1)) + \
+            [f for f in range(idx.min(), idx.max()) if not placed[f]]
+    if not np.isfinite(X[:, 0]).any():
+        _triangulate_new(K, Rs, ts, placed, uv, vis, X, min_angle_deg, max_err_px)
     since_ba = 0
     for n, f in enumerate(order):                  # loop over cameras
         check_cancelled(cancelled)
         known = vis[f] & np.isfinite(X[:, 0])
-        if known.sum() < 6:
+        if placed[f] or known.sum() < 6:
             continue
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
             X[known].astype(np.float64), uv[f, known].astype(np.float64), K, None,
@@ -178,20 +211,22 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
         placed[f] = True
         _triangulate_new(K, Rs, ts, placed, uv, vis, X, min_angle_deg, max_err_px)
         since_ba += 1
-        if since_ba >= ba_every:
+        if ba_every and since_ba >= ba_every:
             since_ba = 0
             _local_bundle(K, Rs, ts, X, uv, vis, placed, huber_px)
         report(progress, (n + 1) / max(1, len(order)), f"placed {int(placed.sum())}/{F} frames")
     if placed.sum() < 3:
         raise InputError("fewer than 3 frames could be placed; the tracks are too short or "
                          "the motion too small")
-    return Rs, ts, X, placed
+    return placed
 
 
 def _local_bundle(K, Rs, ts, X, uv, vis, placed, huber_px, iterations=5):
     """A few bundle-adjustment iterations over the placed frames (in place)."""
     cams = np.nonzero(placed)[0]
     ptsk = np.isfinite(X[:, 0]) & ((vis[cams]).sum(0) >= 2)
+    if len(cams) < 2 or ptsk.sum() < 3:
+        return
     sub = vis[cams][:, ptsk]
     pt, ci = np.nonzero(sub.T)
     pidx = np.nonzero(ptsk)[0]

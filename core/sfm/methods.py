@@ -16,9 +16,10 @@ from ..progress import check_cancelled, report, subrange
 from ..results import CameraSet, PointCloud
 from .bundle import bundle_adjust, reprojection_errors
 from .colmap import write_colmap_model
-from .factorization import affine_factorization, affine_to_metric, necker_reverse
+from .factorization import (affine_factorization, affine_to_metric, largest_complete_block,
+                            necker_reverse, projective_to_metric, sturm_triggs)
 from .geometry import pose_errors, similarity_to_truth, transform_cameras
-from .incremental import incremental_reconstruction
+from .incremental import grow_reconstruction, incremental_reconstruction
 from .tracking import filter_tracks, track_features
 
 
@@ -103,6 +104,39 @@ def factorization_cameras(uv, K, orthographic, known_scale=None):
             ts[:, 2] = K[0, 0] / s
         out.append((R_, ts, S_, s))
     return out, placed, rec.rms
+
+
+def sturm_triggs_cameras(uv, K, iterations=100, progress=None, cancelled=None):
+    """Perspective factorization (Sturm-Triggs) of the largest complete block, upgraded to
+    metric with the known intrinsics, then extended by resection (PnP) and intersection.
+
+    Parameters
+    ----------
+    uv : (F, N, 2) track matrix (pixels, NaN missing)
+    K : (3, 3) intrinsics
+
+    Returns
+    -------
+    Rs : (F, 3, 3), ts : (F, 3), X : (N, 3), placed : (F,) bool
+        NaN where a frame or track could not be placed.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    F, N, _ = uv.shape
+    vis = np.all(np.isfinite(uv), axis=2)
+    frames, pts = largest_complete_block(vis)
+    block = uv[np.ix_(frames, pts)]
+    xh = np.concatenate([block, np.ones(block.shape[:2] + (1,))], axis=2) @ np.linalg.inv(K).T
+    P, Xh, _ = sturm_triggs(xh[..., :2], iterations)
+    Rb, tb, Xb = projective_to_metric(P, Xh)
+    Rs = np.full((F, 3, 3), np.nan)
+    ts = np.full((F, 3), np.nan)
+    X = np.full((N, 3), np.nan)
+    Rs[frames], ts[frames], X[pts] = Rb, tb, Xb
+    placed = np.zeros(F, dtype=bool)
+    placed[frames] = True
+    grow_reconstruction(uv, K, Rs, ts, X, placed, ba_every=0, min_angle_deg=1.0,
+                        progress=progress, cancelled=cancelled)
+    return Rs, ts, X, placed
 
 
 def _perspective_rms(Rs, ts, X, uv, K, placed):
@@ -255,6 +289,11 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     tr = _track(capture, params, subrange(progress, 0.0, 0.7), cancelled)
     check_cancelled(cancelled)
     K = _initial_K(cams[0], known, params["focal_px"])
+    if params["camera_model"] == "perspective":
+        if ortho:
+            raise InputError("the perspective (Sturm-Triggs) factorization needs a perspective "
+                             "camera; use camera_model=affine on the orthographic rig")
+        return _perspective_factorization(capture, cams, tr, K, progress, cancelled)
     cands, placed, arms = factorization_cameras(tr.uv, K, ortho,
                                                 known_scale=K[0, 0] if known else None)
     report(progress, 0.9, "factorization done")
@@ -284,6 +323,27 @@ def run_factorization(capture, params, progress=None, cancelled=None):
         necker = (other[0], ts[idx], other[1])
     result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], X[ok], Ks,
                      np.zeros((len(idx), 2)), ortho, (ci, pi, ob), perr, extras, necker)
+    report(progress, 1.0, "done")
+    return result
+
+
+def _perspective_factorization(capture, cams, tr, K, progress, cancelled):
+    Rs, ts, X, placed = sturm_triggs_cameras(tr.uv, K, progress=subrange(progress, 0.7, 0.95),
+                                             cancelled=cancelled)
+    idx = np.nonzero(placed)[0]
+    ok = np.isfinite(X[:, 0])
+    ci, pi, ob, keep = _observations(tr.uv[idx][:, ok], np.ones(len(idx), bool), X[ok])
+    Xk = X[ok][keep]
+    remap = -np.ones(int(ok.sum()), dtype=np.int64)
+    remap[keep] = np.arange(int(keep.sum()))
+    pi = remap[pi]
+    e = reprojection_errors(Rs[idx], ts[idx], Xk, ci, pi, ob, K)
+    extras = {"metrics": {"reprojection_rms_px": float(np.sqrt(np.mean(e ** 2) / 2)),
+                          "frames_placed": int(len(idx)), "points": int(len(Xk))},
+              **_track_extras(tr)}
+    result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], Xk,
+                     np.repeat(K[None], len(idx), axis=0), np.zeros((len(idx), 2)), False,
+                     (ci, pi, ob), _mean_by(pi, e, len(Xk)), extras)
     report(progress, 1.0, "done")
     return result
 
@@ -318,6 +378,9 @@ def run_bundle_adjustment(capture, params, progress=None, cancelled=None):
             raise InputError("the factorization gave no usable start for the adjustment; try "
                              "init=incremental")
         _, Rs, ts, X, K = best
+    elif params["init"] == "sturm_triggs":
+        Rs, ts, X, placed = sturm_triggs_cameras(tr.uv, K, progress=subrange(progress, 0.5, 0.7),
+                                                 cancelled=cancelled)
     else:
         Rs, ts, X, placed = incremental_reconstruction(
             tr.uv, K, huber_px=params["huber_px"], progress=subrange(progress, 0.5, 0.7),

@@ -227,8 +227,12 @@ def render_orbit_capture(frames=60, width=320, height=240, focal_px=520.0, dista
         hit = disc > 0
         s = -b - np.sqrt(np.where(hit, disc, 0.0))
         p = o + s[:, None] * dn
-        s_room = -b + np.sqrt(np.maximum(b * b - np.sum(o * o, axis=1) + room ** 2, 0.0))
-        img = 0.3 + 0.1 * _texture(o + s_room[:, None] * dn, lattice[:, ::-1], cell * room)
+        bg = ~hit
+        s_room = -b[bg] + np.sqrt(np.maximum(b[bg] ** 2 - np.sum(o[bg] ** 2, axis=1) +
+                                             room ** 2, 0.0))
+        img = np.empty(len(o))
+        img[bg] = 0.3 + 0.1 * _texture(o[bg] + s_room[:, None] * dn[bg], lattice[:, ::-1],
+                                       cell * room)
         img[hit] = _texture(p[hit], lattice, cell)
         img = img + rng.normal(scale=noise, size=img.shape)
         rel = f"images/{i:04d}_{cam.name}.exr"

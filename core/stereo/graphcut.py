@@ -500,12 +500,12 @@ def _stereo_params():
     from .cost import COSTS
     own = (
         Param("cost", str, "census", "matching cost of the data term", choices=COSTS),
-        Param("window", int, 5, "aggregation window of the matching cost (odd, pixels)",
+        Param("window", int, 3, "aggregation window of the matching cost (odd, pixels)",
               min=1, max=51),
-        Param("census_window", int, 7, "census transform window (odd, pixels)", min=3, max=9),
+        Param("census_window", int, 5, "census transform window (odd, pixels)", min=3, max=9),
         Param("data_trunc", float, 1.0, "truncation of the normalised data cost (robust to "
               "occlusions; 1 = the cost of a fully wrong match)", min=0.01, max=100.0),
-        Param("lam", float, 0.4, "smoothness weight (per neighbour pair, in units of the "
+        Param("lam", float, 0.5, "smoothness weight (per neighbour pair, in units of the "
               "normalised data cost)", min=0.0, max=100.0),
         Param("smoothness", str, "truncated_linear", "label penalty: potts or truncated_linear",
               choices=SMOOTHNESS),

@@ -11,8 +11,10 @@ inside, 0 outside, Dirichlet 0 at the grid boundary) minimises
 
 whose normal equations ``(-L + alpha S) u = div V + alpha/2 s`` (``L`` the 7-point Laplacian,
 ``S = sum_p w_p b_p b_p^T`` with ``b_p`` the trilinear weights of point p, ``s = sum_p w_p b_p``)
-are solved by conjugate gradients preconditioned with a geometric multigrid V-cycle (damped
-Jacobi smoothing, trilinear prolongation, its transpose as restriction), all in numba.
+are solved by conjugate gradients preconditioned with a symmetric geometric multigrid V-cycle
+(trilinear prolongation, its transpose as restriction; red-black Gauss-Seidel on the coarse
+levels, where the screening is its diagonal, and damped Jacobi on the full operator at the
+finest level, so the screening's coupling between cells is smoothed too), all in numba.
 The second term is the screening: it pulls the level set through the points.
 
 The surface is the level ``mean(u(p))`` (scikit-image's marching cubes). Each vertex carries
@@ -302,13 +304,19 @@ def _axpy_py(alpha, x, y):
         y[i] += alpha * x[i]
 
 
+def _jacobi_update_py(x, b, ax, dinv, omega):
+    """x += omega (b - ax) dinv (flat arrays)."""
+    for i in numba.prange(x.size):
+        x[i] += omega * (b[i] - ax[i]) * dinv[i]
+
+
 def _xpby_py(x, beta, y):
     """y = x + beta y (flat arrays)."""
     for i in numba.prange(x.size):
         y[i] = x[i] + beta * y[i]
 
 
-_LUMP = True
+_VBLUR = 0
 _SMALL = 64 ** 3  # below this many cells the serial kernels win (no thread start-up)
 
 
@@ -332,14 +340,17 @@ _prolong_add = _pair(_prolong_add_py)
 _dot = _pair(_dot_py)
 _axpy = _pair(_axpy_py)
 _xpby = _pair(_xpby_py)
+_jacobi_update = _pair(_jacobi_update_py)
 
 
 # --- multigrid-preconditioned conjugate gradients ------------------------------------------
 class _Hierarchy:
     _omega = 2.0 / 3.0  # damped Jacobi weight
 
-    def __init__(self, n, D0, alpha, smooth=1, coarsest=4, lumped=None):
+    def __init__(self, n, D0, alpha, smooth=1, coarsest=4, fine_apply=None):
         self.alpha = alpha
+        self.fine_apply = fine_apply
+        self.fine_dinv = (1.0 / (6.0 + alpha * D0)).astype(np.float32) if fine_apply else None
         self.smooth = smooth
         self.levels = []
         D = D0
@@ -355,9 +366,7 @@ class _Hierarchy:
                 break
             size //= 2
             Dc = np.zeros((size,) * 3, np.float32)
-            # smooth errors see the screening's row sums, not its diagonal: coarse levels
-            # take the lumped (row-sum) screening
-            _restrict(lumped if (level == 0 and lumped is not None) else D, Dc)
+            _restrict(D, Dc)
             D = Dc
             level += 1
 
@@ -368,6 +377,14 @@ class _Hierarchy:
         for _ in range(sweeps):
             for color in order:
                 _gauss_seidel(L["x"], b, L["c"], L["D"], self.alpha, color)
+
+    def _fine_jacobi(self, L, b, sweeps):
+        """Damped Jacobi on the full finest operator (with the screening's off-diagonal
+        coupling, which the coarse levels only know as its diagonal)."""
+        for _ in range(sweeps):
+            self.fine_apply(L["x"], L["t"])
+            _jacobi_update(L["x"].ravel(), b.ravel(), L["t"].ravel(), self.fine_dinv.ravel(),
+                           self._omega)
 
     def vcycle(self, b, out):
         """out = M^-1 b (a symmetric positive definite V-cycle)."""
@@ -380,14 +397,21 @@ class _Hierarchy:
                 self._smooth(L, L["b"], 20)
                 self._smooth(L, L["b"], 20, reverse=True)
                 break
-            self._smooth(L, L["b"], self.smooth)
-            _apply(L["x"], L["c"], L["D"], self.alpha, L["r"])
+            if lv == 0 and self.fine_apply is not None:
+                self._fine_jacobi(L, L["b"], 2)
+                self.fine_apply(L["x"], L["r"])
+            else:
+                self._smooth(L, L["b"], self.smooth)
+                _apply(L["x"], L["c"], L["D"], self.alpha, L["r"])
             L["r"][...] = L["b"] - L["r"]
             _restrict(L["r"], self.levels[lv + 1]["b"])
         for lv in range(nl - 2, -1, -1):
             L = self.levels[lv]
             _prolong_add(self.levels[lv + 1]["x"], L["x"])
-            self._smooth(L, L["b"], self.smooth, reverse=True)
+            if lv == 0 and self.fine_apply is not None:
+                self._fine_jacobi(L, L["b"], 2)
+            else:
+                self._smooth(L, L["b"], self.smooth, reverse=True)
         out[...] = self.levels[0]["x"]
 
 
@@ -437,7 +461,7 @@ def _blur(a, passes=2):
 
 
 def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
-                        trim=0.0, tolerance=1e-5, max_iterations=80, return_grid=False,
+                        trim=0.0, tolerance=1e-4, max_iterations=80, return_grid=False,
                         progress=None, cancelled=None):
     """Watertight mesh of an oriented point set by screened Poisson reconstruction.
 
@@ -512,6 +536,8 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
         ga = g.copy()
         ga[:, ax] += 0.5
         _splat(grid, ga, nrm[:, ax] * w)
+    if _VBLUR:
+        vx, vy, vz = (_blur(a, passes=_VBLUR) for a in (vx, vy, vz))
     rhs = np.zeros((n, n, n), np.float32)
     _divergence(vx, vy, vz, rhs)
     del vx, vy, vz
@@ -522,7 +548,6 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
     D0 = np.zeros((n, n, n), np.float32)
     _splat_squared(D0, g, w)
     check_cancelled(cancelled)
-    hier = _Hierarchy(n, D0, alpha, lumped=s if _LUMP else None)
     zeros = np.zeros((1, 1, 1), np.float32)
 
     def apply_A(x, out):
@@ -530,6 +555,7 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
         if alpha > 0:
             _screen_add(x, out, g, w, alpha)
 
+    hier = _Hierarchy(n, D0, alpha, fine_apply=apply_A if alpha > 0 else None)
     report(progress, 0.1, "poisson: solving")
     u, its, rel = _pcg(rhs, apply_A, hier.vcycle, float(tolerance), int(max_iterations),
                        cancelled, None)

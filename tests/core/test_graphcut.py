@@ -5,8 +5,8 @@ Tolerances: our expansion reaches an energy within 1 % of gco's expansion (run t
 on the same integer-scaled energy (observed: within 0.01 %); our energy function equals gco's
 compute_energy exactly on integer energies; energies never increase from one move to the next;
 with two labels one expansion move is the global minimum (checked by brute force);
-gc_expansion with its defaults has at most 3.5 % bad pixels (|d - d_gt| > 1, non-occluded mask,
-no border left out, invalid = bad) on Tsukuba (observed 2.6-3.7 % depending on defaults).
+gc_expansion with its defaults has under 3 % bad pixels (|d - d_gt| > 1, non-occluded mask, no
+border left out, invalid = bad) on Tsukuba, the target of issue 3 (observed 2.36 %).
 """
 
 import itertools
@@ -122,7 +122,7 @@ def test_gc_expansion_tsukuba_ground_truth(tsukuba):
     assert d.dtype == np.float32 and d.shape == tsukuba["gt"].shape
     assert np.all(np.diff(extras["energies"]) <= 0)
     bad = bad_pixel_rate(d, tsukuba["gt"], tsukuba["nonocc"], 1.0)
-    assert bad < 0.035, f"gc_expansion Tsukuba nonocc bad-1 {bad:.2%}"
+    assert bad < 0.03, f"gc_expansion Tsukuba nonocc bad-1 {bad:.2%}"
 
 
 def test_registered():

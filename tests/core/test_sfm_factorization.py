@@ -6,9 +6,9 @@ import pytest
 from scanlab.core.errors import InputError
 from scanlab.core.sfm.factorization import (affine_factorization, affine_to_metric,
                                             largest_complete_block, metric_upgrade,
-                                            necker_reverse,
+                                            necker_reverse, projective_to_metric,
                                             sturm_triggs, tomasi_kanade)
-from scanlab.core.sfm.geometry import pose_errors, rotation_angle_deg, similarity_to_truth
+from scanlab.core.sfm.geometry import pose_errors, similarity_to_truth
 from scanlab.core.sfm.synthetic import orbit_scene
 
 
@@ -63,20 +63,26 @@ def test_largest_complete_block_is_complete():
     assert np.all(np.diff(frames) == 1)
 
 
-def test_sturm_triggs_depth_iterations_do_not_worsen_the_fit():
-    # known limitation: the plain depth iteration stalls short of an exact fit (see report)
+def test_sturm_triggs_recovers_a_perspective_block():
     sc = orbit_scene(frames=8, points=150, noise_px=0.0, distance=1.6, min_cos=-2.0, seed=6,
                      elevation_deg=30.0)
     full = np.isfinite(sc.uv).all(axis=(0, 2))
+    assert full.sum() >= 50
     x = (sc.uv[:, full] - sc.K[:2, 2]) / sc.K[0, 0]
 
-    def fit(it):
-        P, X, _ = sturm_triggs(x, iterations=it)
+    def fit(P, X):
         proj = np.einsum("fij,nj->fni", P, X)
         return np.abs(proj[..., :2] / proj[..., 2:] - x).max()
 
-    assert fit(30) <= fit(1) + 1e-12
-    assert fit(30) < 0.1
+    P1, X1, _ = sturm_triggs(x, iterations=1)                # the affine start
+    P, X, lam = sturm_triggs(x, iterations=100)
+    assert fit(P, X) < 1e-6 < fit(P1, X1)                   # the depths converge: exact fit
+    Rs, ts, Xe = projective_to_metric(P, X)
+    sim = similarity_to_truth(Rs, ts, sc.Rs, sc.ts)
+    rot, cerr = pose_errors(Rs, ts, sc.Rs, sc.ts, sim)
+    assert rot.max() < 0.01                                  # degrees, noise-free
+    Xa = sim["scale"] * Xe @ sim["rotation"].T + sim["translation"]
+    np.testing.assert_allclose(Xa, sc.points[full], atol=1e-6 * sc.diagonal)
 
 
 def test_degenerate_and_short_input_raise():

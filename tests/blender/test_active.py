@@ -1,0 +1,157 @@
+"""Active rigs in Cycles at tiny resolution: calibration stored as the methods expect, the
+instruments render what their model says, the methods recover the surface, the scene is
+restored.
+
+Accuracy is measured as the exact distance to the target mesh (a BVH tree), 90 % quantile,
+as a fraction of the bounding-box diagonal; at these resolutions (the sphere is ~30 px wide)
+one pixel is ~2 % of the diagonal, so the bounds are loose; the target numbers are measured
+at larger sizes outside the tests.
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import bpy
+from mathutils.bvhtree import BVHTree
+
+from scanlab.addon import assets, rigs
+from scanlab.addon.capture import capture_rig
+from scanlab.addon.scene import reset_scene
+from scanlab.core import registry
+from scanlab.core.active.geometry import projector_camera, reference_planes
+from scanlab.core.active.laser import stripe_centres
+from scanlab.core.capture import Capture
+
+RES = dict(resolution_x=64, resolution_y=48)
+
+
+def _capture(tmp_path_factory, kind, **settings):
+    reset_scene()
+    target = assets.build_asset("sphere")
+    root = rigs.add_rig(kind, target, **settings)
+    out = str(tmp_path_factory.mktemp(kind) / "capture")
+    before = {o.name: np.array(o.matrix_world) for o in root.children_recursive}
+    folder = capture_rig(root, out)
+    bpy.context.view_layer.update()
+    moved = [n for n, m in before.items()
+             if not np.allclose(np.array(bpy.data.objects[n].matrix_world), m, atol=1e-9)]
+    bvh = BVHTree.FromObject(target, bpy.context.evaluated_depsgraph_get())
+    Mi = np.linalg.inv(np.array(target.matrix_world))
+
+    def acc90(points):
+        d = np.array([bvh.find_nearest(Mi[:3, :3] @ p + Mi[:3, 3])[3] for p in points])
+        return float(np.quantile(d, 0.9))
+
+    cap = Capture.load(folder)
+    return {"capture": cap, "root": root, "target": target, "acc90": acc90, "moved": moved,
+            "rel": lambda pts: acc90(pts) / cap.diagonal}
+
+
+@pytest.fixture(scope="module")
+def structured(tmp_path_factory):
+    return _capture(tmp_path_factory, "structured_light", samples=4, projector_width=64,
+                    projector_height=48, **RES)
+
+
+def test_structured_light_capture(structured):
+    cap = structured["capture"]
+    doc = json.load(open(os.path.join(cap.root, "capture.json")))
+    proj = doc["projector"]
+    assert proj["width"] == 64 and np.asarray(proj["K"]).shape == (3, 3)
+    kinds = [f["pattern"] for f in cap.frames]
+    assert kinds[:2] == ["white", "black"] and kinds.count("gray") == 12
+    assert kinds.count("phase") == 4
+    # the projector image lands where its calibration says: Gray column vs projected truth
+    from scanlab.core.active.structured_light import decode
+    dec = decode(cap, registry.get("gray_code").resolve())
+    cam, P = cap.camera(), projector_camera(cap)
+    pts = cam.backproject(cap.gt(cam.name, "depth"))
+    uv, _ = P.project(pts.reshape(-1, 3))
+    ok = dec["valid_col"] & cap.gt(cam.name, "mask")
+    err = (dec["col"] - uv[:, 0].reshape(ok.shape))[ok]
+    assert ok.sum() > 0.8 * cap.gt(cam.name, "mask").sum()
+    assert np.mean(np.abs(err) <= 1.0) > 0.95 and abs(np.median(err)) < 0.2
+
+
+def test_structured_light_methods(structured):
+    cap = structured["capture"]
+    for name, bound in (("gray_code", 0.03), ("phase_shift", 0.02)):
+        m = registry.get(name)
+        pc = m.run(cap, m.resolve())
+        assert len(pc) > 0.8 * cap.gt("camera", "mask").sum()
+        assert structured["rel"](pc.points) < bound, name
+
+
+@pytest.fixture(scope="module")
+def laser(tmp_path_factory):
+    return _capture(tmp_path_factory, "laser_sheet", samples=16, steps=8, **RES)
+
+
+def test_laser_capture_and_method(laser):
+    cap, root = laser["capture"], laser["root"]
+    assert len(cap.frames) == 8 and all("plane" in f and "laser_origin" in f for f in cap.frames)
+    assert set(reference_planes(cap)) == {"desk", "wall"}
+    assert laser["moved"] == []  # the swept laser is back where the rig put it
+    # stripe centres lie where the sheet plane cuts the true surface
+    cam = cap.camera()
+    P = cam.backproject(cap.gt(cam.name, "depth"))
+    mask = cap.gt(cam.name, "mask")
+    stack = np.stack([cap.image(i, gray=True) for i in range(len(cap.frames))])
+    amb = stack.min(axis=0)
+    errs = []
+    for i, fr in enumerate(cap.frames):
+        pl = np.asarray(fr["plane"])
+        sd = P @ pl[:3] + pl[3]
+        uv, _ = stripe_centres(stack[i] - amb, 0.15, 0.01)
+        for u, v in uv:
+            y, x0 = int(v), int(np.floor(u))
+            for x in range(max(0, x0 - 2), min(cam.width - 1, x0 + 3)):
+                a, b = sd[y, x], sd[y, x + 1]
+                if mask[y, x] and mask[y, x + 1] and a * b <= 0 and a != b:
+                    errs.append(u - (x + a / (a - b)))
+                    break
+    errs = np.array(errs)
+    assert len(errs) > 40 and np.quantile(np.abs(errs), 0.9) < 0.6 and abs(np.median(errs)) < 0.2
+    m = registry.get("laser")
+    pc = m.run(cap, m.resolve())
+    assert len(pc) > 50 and laser["rel"](pc.points) < 0.02
+
+
+def test_tof(tmp_path_factory):
+    t = _capture(tmp_path_factory, "tof", samples=4, **RES)
+    cap = t["capture"]
+    assert len(cap.frames) == 1 and cap.lights[0]["type"] == "point"
+    m = registry.get("tof")
+    r = m.run(cap, m.resolve({"jitter_ps": 20.0}))
+    assert abs(r.extras["range_rms"] / r.extras["sigma_range"] - 1.0) < 0.1
+    assert t["rel"](r.to_points().points) < 0.01
+    conf = r.extras["confidence"][r.valid()]
+    assert 0.0 < conf.min() <= conf.max() <= 1.0
+
+
+def test_spacetime(tmp_path_factory):
+    t = _capture(tmp_path_factory, "spacetime", samples=4, patterns=6, **RES)
+    cap = t["capture"]
+    assert [c.name for c in cap.cameras] == ["left", "right"] and cap.projector
+    assert len(cap.frames) == 12 and cap.frames[0]["pattern"] == "random"
+    m = registry.get("spacetime_stereo")
+    r = m.run(cap, m.resolve())
+    assert r.valid().sum() > 0.5 * cap.gt("left", "mask").sum()
+    assert t["rel"](r.to_points().points) < 0.05
+
+
+def test_shadow(tmp_path_factory):
+    t = _capture(tmp_path_factory, "shadow", samples=8, steps=30, resolution_x=80,
+                 resolution_y=60)
+    cap, root = t["capture"], t["root"]
+    stick = next(o for o in root.children if o.get("scanlab_name") == "stick")
+    assert not stick.visible_camera and len(cap.frames) == 30
+    assert cap.lights[0]["type"] == "point" and set(reference_planes(cap)) == {"desk", "wall"}
+    assert t["moved"] == []  # the stick is back where the rig put it
+    m = registry.get("shadow_scan")
+    pc = m.run(cap, m.resolve())
+    assert len(pc) > 100
+    assert np.isfinite(pc.extras["planes"][:, 0]).sum() > 10
