@@ -57,21 +57,21 @@ def bench_icp(o3d):
     if o3d is None:
         return
     reg = o3d.pipelines.registration
+    for frac in (0.1, 0.3):
+        def run():
+            s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Bm))
+            tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(A))
+            tg.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+            return reg.registration_icp(s, tg, frac * diag, np.eye(4),
+                                        reg.TransformationEstimationPointToPlane(),
+                                        reg.ICPConvergenceCriteria(max_iteration=60))
 
-    def run():
-        s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Bm))
-        tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(A))
-        tg.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
-        return reg.registration_icp(s, tg, 0.1 * diag, np.eye(4),
-                                    reg.TransformationEstimationPointToPlane(),
-                                    reg.ICPConvergenceCriteria(max_iteration=60))
-
-    t2, r2 = _timed(run, repeat=2)
-    E2 = np.asarray(r2.transformation) @ M
-    print(f"  open3d : {t2 * 1000:7.0f} ms (incl. target normals)  rot err "
-          f"{rotation_angle_deg(E2[:3, :3]):.5f} deg  trans err {np.linalg.norm(E2[:3, 3]) / diag:.2e} "
-          f"diag  rmse {r2.inlier_rmse / diag:.2e} diag  (max corr. distance 10 % diag)")
-    print(f"  ratio ours/open3d: {t / t2:.2f}x")
+        t2, r2 = _timed(run, repeat=2)
+        E2 = np.asarray(r2.transformation) @ M
+        print(f"  open3d : {t2 * 1000:7.0f} ms (incl. target normals)  rot err "
+              f"{rotation_angle_deg(E2[:3, :3]):.5f} deg  trans err "
+              f"{np.linalg.norm(E2[:3, 3]) / diag:.2e} diag  rmse {r2.inlier_rmse / diag:.2e} diag"
+              f"  (max corr. distance {frac * 100:.0f} % diag)  ratio ours/open3d {t / t2:.2f}x")
 
 
 def _torus_error(v, major, minor):

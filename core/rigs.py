@@ -141,7 +141,7 @@ register_rig("shadow", "Bouguet-Perona desk scanner: one camera, a point lamp, a
              "(invisible to the camera) whose shadow sweeps the object, desk and back wall",
              COMMON + (
     Param("steps", int, 100, "stick positions (one frame each)", min=2, max=5000),
-    Param("lamp_radius", float, 0.005, "lamp radius as a fraction of its distance (soft shadow "
+    Param("lamp_radius", float, 0.01, "lamp radius as a fraction of its distance (soft shadow "
           "edge, needed for sub-frame interpolation)", min=0.0, max=0.2),
     Param("lamp_strength", float, 60.0, "lamp power (W)", min=0.0, max=1e7),
 ))

@@ -242,3 +242,38 @@ def dim_world(scene, state, factor=WORLD_FACTOR):
 
 def focal_px(settings):
     return settings["focal_mm"] / SENSOR_MM * settings["resolution_x"]
+
+
+def add_helper(root, parent, name, verts, edges, faces=()):
+    """A viewport-only wire mesh (``hide_render``) parented to ``parent`` (in its local axes):
+    the projector frustum or the laser sheet, so the instrument is visible and follows it."""
+    me = bpy.data.meshes.new(f"ScanLab {root['scanlab_rig']} {name}")
+    me.from_pydata([tuple(map(float, v)) for v in verts], list(edges), list(faces))
+    me.update()
+    obj = bpy.data.objects.new(f"ScanLab {root['scanlab_rig']} {name}", me)
+    root.users_collection[0].objects.link(obj)
+    obj.parent = parent
+    obj.matrix_parent_inverse = Matrix.Identity(4)
+    obj.hide_render = True
+    obj.display_type = "WIRE"
+    obj.hide_select = True
+    obj[NAME_PROP] = name
+    return obj
+
+
+def frustum_helper(root, light_obj, width, height, focal, depth):
+    """Projector frustum to ``depth`` metres (light axes: -Z forward, +Y up)."""
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    corners = []
+    for u, v in ((-0.5, -0.5), (width - 0.5, -0.5), (width - 0.5, height - 0.5),
+                 (-0.5, height - 0.5)):
+        corners.append(((u - cx) / focal * depth, -(v - cy) / focal * depth, -depth))
+    verts = [(0.0, 0.0, 0.0)] + corners
+    edges = [(0, i) for i in range(1, 5)] + [(1, 2), (2, 3), (3, 4), (4, 1)]
+    return add_helper(root, light_obj, "frustum", verts, edges)
+
+
+def sheet_helper(root, light_obj, half_height, depth):
+    """The laser sheet (its local x = 0 plane) as a wire fan to ``depth`` metres."""
+    verts = [(0.0, 0.0, 0.0), (0.0, half_height, -depth), (0.0, -half_height, -depth)]
+    return add_helper(root, light_obj, "sheet", verts, [(0, 1), (1, 2), (2, 0)], [(0, 1, 2)])

@@ -34,6 +34,7 @@ def build(root, target, settings):
                       settings["laser_strength"])
     sigma_tan = settings["sheet_width_px"] / _active.focal_px(settings)
     _active.sheet_light(laser, sigma_tan)
+    _active.sheet_helper(root, laser, 1.5 * radius, 1.2 * d)
     derived = {"distance": d, "radius": radius, "sheet_sigma_rad": sigma_tan}
     if settings["reference_planes"]:
         planes = _active.add_desk_and_wall(root, centre, lo, hi, radius)

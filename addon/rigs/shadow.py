@@ -27,7 +27,7 @@ LAMP_ELEVATION_DEG = 60.0
 LAMP_AZIMUTH_DEG = -75.0
 LAMP_DISTANCE = 6.0
 STICK_HEIGHT = 0.55
-STICK_WIDTH = 0.15  # of the object radius
+STICK_WIDTH = 0.25  # of the object radius
 
 
 def _stick(root, length, width):

@@ -37,6 +37,7 @@ def build(root, target, settings):
     f = _active.focal_px(settings) * PROJ_W / settings["resolution_x"] * 0.8
     img = _active.pattern_image(IMAGE, PROJ_W, PROJ_H)
     _active.projector_light(proj, img, f, interpolation="Linear")
+    _active.frustum_helper(root, proj, PROJ_W, PROJ_H, f, 1.2 * d)
     root[DERIVED_PROP] = {"distance": d, "baseline": b, "projector_focal_px": f}
 
 

@@ -34,6 +34,8 @@ def build(root, target, settings):
                      settings["projector_strength"])
     img = _active.pattern_image(IMAGE, settings["projector_width"], settings["projector_height"])
     _active.projector_light(proj, img, _projector_focal(settings))
+    _active.frustum_helper(root, proj, settings["projector_width"], settings["projector_height"],
+                           _projector_focal(settings), 1.2 * d)
     root[DERIVED_PROP] = {"distance": d, "projector_focal_px": _projector_focal(settings)}
 
 

@@ -515,6 +515,9 @@ def _stereo_params():
               "over smoothness across an image edge (1 = uniform)", min=1.0, max=20.0),
         Param("contrast_sigma", float, 0.03, "intensity difference (image units, 0..1) that "
               "counts as an edge for the contrast weights", min=1e-4, max=1.0),
+        Param("subpixel", bool, False, "parabola sub-pixel refinement of the labels on the data "
+              "cost (finer depth on captures; off by default: it raises the Middlebury bad-1 "
+              "rates, Tsukuba 2.4 -> 9.0 %)"),
         Param("cycles", int, 3, "largest number of cycles over all labels (swap: over all label "
               "pairs)", min=1, max=50),
     )
@@ -523,9 +526,9 @@ def _stereo_params():
     return own + post + RANGE_PARAMS
 
 
-#: Normalisation of each matching cost so that 1 is roughly "a wrong match" (see cost.py for
-#: the units: SSD / SAD per channel-summed sample in [0, 1] images, NCC 1 - r in [0, 2],
-#: census Hamming bits, ad_census the sum of two terms in [0, 1]).
+#: Normalisation of each matching cost to a common scale, about 0.5 - 1 for a wrong match (see
+#: cost.py for the units: SSD / SAD per channel-summed sample in [0, 1] images, NCC 1 - r in
+#: [0, 2], census Hamming bits (24 for the default 5x5 census), ad_census two terms in [0, 1]).
 _COST_SCALE = {"ssd": 1.0 / 0.05, "sad": 1.0 / 0.15, "ncc": 1.0, "census": 1.0 / 16.0,
                "ad_census": 1.0}
 
@@ -549,6 +552,14 @@ def _solve(terms, p, algorithm, progress, cancelled):
     solve = alpha_expansion if algorithm == "expansion" else alpha_beta_swap
     return solve(U, wr, wd, p["lam"], p["smoothness"], p["trunc"], p["cycles"],
                  progress=progress, cancelled=cancelled)
+
+
+def _disparity(labels, U, dmin, subpixel):
+    disp = (labels + dmin).astype(np.float32)
+    if subpixel:
+        from .postprocess import subpixel_refine
+        disp = subpixel_refine(U, disp, dmin)
+    return disp
 
 
 def match(left, right, min_disparity, max_disparity, algorithm="expansion", params=None,
@@ -579,7 +590,7 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
         Disparity in pixels (x_left - x_right), NaN where none.
     extras : dict
         ``energies`` (list of float: initial energy, then after each move, left view),
-        ``disp_raw`` (left disparity before post-processing), ``disp_right`` (right-view
+        ``disp_raw`` (left disparity before post-processing, after the sub-pixel fit), ``disp_right`` (right-view
         disparity, when the left-right check ran).
     """
     from .common import defaults, finish, prepare
@@ -603,11 +614,12 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
             labels, energies = _solve(terms, p, algorithm, subrange(progress, 0.2, 0.95),
                                       cancelled)
             labels_r, _ = job.result()
-        disp_r = np.ascontiguousarray((labels_r + dmin).astype(np.float32)[:, ::-1])
+        disp_r = _disparity(labels_r, terms_r[0], dmin, p["subpixel"])
+        disp_r = np.ascontiguousarray(disp_r[:, ::-1])
         extras["disp_right"] = disp_r
     else:
         labels, energies = _solve(terms, p, algorithm, subrange(progress, 0.2, 0.95), cancelled)
-    disp = (labels + dmin).astype(np.float32)
+    disp = _disparity(labels, terms[0], dmin, p["subpixel"])
     extras.update(energies=energies, disp_raw=disp)
     out = finish(disp, disp_r, p, L, R, dmin, dmax, subrange(progress, 0.95, 1.0), cancelled)
     report(progress, 1.0, "graph cuts done")

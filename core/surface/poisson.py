@@ -4,7 +4,8 @@ Hoppe 2013) on a dense grid.
 The oriented points define a vector field ``V``: each normal, weighted by the surface area
 its point stands for (``h^2 / density``, the density of samples per cell from a blurred splat of the points), is splatted
 trilinearly onto the faces of a cell-centred grid of ``2**depth`` cells per side (a staggered,
-MAC-style layout, so divergence and gradient are exact adjoints). The indicator ``u`` (1
+MAC-style layout, so divergence and gradient are exact adjoints) and blurred once by
+``[1 2 1] / 4`` along each axis. The indicator ``u`` (1
 inside, 0 outside, Dirichlet 0 at the grid boundary) minimises
 
     ``sum_faces (grad u + V)^2 + alpha sum_p w_p (u(p) - 1/2)^2``
@@ -316,7 +317,6 @@ def _xpby_py(x, beta, y):
         y[i] = x[i] + beta * y[i]
 
 
-_VBLUR = 0
 _SMALL = 64 ** 3  # below this many cells the serial kernels win (no thread start-up)
 
 
@@ -460,7 +460,7 @@ def _blur(a, passes=2):
     return out
 
 
-def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
+def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
                         trim=0.0, tolerance=1e-4, max_iterations=80, return_grid=False,
                         progress=None, cancelled=None):
     """Watertight mesh of an oriented point set by screened Poisson reconstruction.
@@ -476,7 +476,9 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
     scale : float
         The grid's cube is the points' bounding cube enlarged by this factor.
     screening : float
-        ``alpha``, the weight of the screening term (0 = the unscreened 2006 method).
+        ``alpha``, the weight of the screening term (0 = the unscreened 2006 method); larger
+        values follow the points more closely (sharper features, but also more of their
+        noise): on 200 k samples with 0.05 % noise 1.0 is more accurate than 4.0.
     trim : float
         Drop vertices whose sampling density is below ``trim`` times the points' median
         density (0 keeps the watertight surface; 0.1 - 0.5 removes surface closed over holes).
@@ -536,8 +538,9 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=4.0,
         ga = g.copy()
         ga[:, ax] += 0.5
         _splat(grid, ga, nrm[:, ax] * w)
-    if _VBLUR:
-        vx, vy, vz = (_blur(a, passes=_VBLUR) for a in (vx, vy, vz))
+    # one [1 2 1] / 4 pass per axis widens the splat to a quadratic-B-spline-like kernel:
+    # smoother normal field, less of the points' noise in the surface
+    vx, vy, vz = (_blur(a, passes=1) for a in (vx, vy, vz))
     rhs = np.zeros((n, n, n), np.float32)
     _divergence(vx, vy, vz, rhs)
     del vx, vy, vz
