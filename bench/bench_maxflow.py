@@ -41,7 +41,8 @@ def _problems(rng):
 def _peer(src, snk, r, d, dtype):
     import maxflow as pmf
     H, W = src.shape
-    g = pmf.Graph[int](H * W, 2 * H * W) if dtype == np.int32 else pmf.Graph[float](H * W, 2 * H * W)
+    kind = pmf.Graph[int] if dtype == np.int32 else pmf.Graph[float]
+    g = kind(H * W, 2 * H * W)
     ids = g.add_grid_nodes((H, W))
     wr = np.zeros((H, W))
     wr[:, :-1] = r

@@ -52,7 +52,8 @@ def bench_icp(o3d):
     t, res = _timed(lambda: icp(Bm, A), repeat=2)
     E = res.transform @ M
     print(f"  ours   : {t * 1000:7.0f} ms (incl. target normals)  rot err "
-          f"{rotation_angle_deg(E[:3, :3]):.5f} deg  trans err {np.linalg.norm(E[:3, 3]) / diag:.2e} "
+          f"{rotation_angle_deg(E[:3, :3]):.5f} deg  trans err "
+          f"{np.linalg.norm(E[:3, 3]) / diag:.2e} "
           f"diag  rmse {res.rmse / diag:.2e} diag  iters {res.iterations}")
     if o3d is None:
         return
@@ -132,8 +133,9 @@ def bench_tsdf(o3d, resolution=256):
                                              truncation=trunc, return_volume=True), repeat=2)
     per_map = (t3 - t1) / 2
     e = np.abs(np.linalg.norm(mesh.vertices, axis=1) - r)
-    print(f"  ours   : {per_map * 1000:7.0f} ms per depth map (total with marching cubes {t3:.2f} s)"
-          f"  90 % within {np.quantile(e, 0.9) / diag * 100:.3f} % diag, {len(mesh.vertices)} vertices")
+    print(f"  ours   : {per_map * 1000:7.0f} ms per depth map (total with marching cubes "
+          f"{t3:.2f} s)  90 % within {np.quantile(e, 0.9) / diag * 100:.3f} % diag, "
+          f"{len(mesh.vertices)} vertices")
     if o3d is None:
         return
     integ = o3d.pipelines.integration

@@ -590,8 +590,8 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
         Disparity in pixels (x_left - x_right), NaN where none.
     extras : dict
         ``energies`` (list of float: initial energy, then after each move, left view),
-        ``disp_raw`` (left disparity before post-processing, after the sub-pixel fit), ``disp_right`` (right-view
-        disparity, when the left-right check ran).
+        ``disp_raw`` (left disparity before post-processing, after the sub-pixel fit),
+        ``disp_right`` (right-view disparity, when the left-right check ran).
     """
     from .common import defaults, finish, prepare
     if algorithm not in ("expansion", "swap"):

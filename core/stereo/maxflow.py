@@ -379,7 +379,10 @@ def _terminals(source, sink, dtype):
     if (source < 0).any() or (sink < 0).any():
         raise InputError("terminal capacities must be non-negative")
     common = np.minimum(source, sink)
-    flow0 = common.astype(np.float64).sum() if dtype.kind == "f" else int(common.astype(np.int64).sum())
+    if dtype.kind == "f":
+        flow0 = float(common.astype(np.float64).sum())
+    else:
+        flow0 = int(common.astype(np.int64).sum())
     return (source - sink).astype(dtype), flow0
 
 
@@ -406,7 +409,8 @@ def build_graph(n_nodes, tails, heads, caps, rev_caps, source_caps, sink_caps):
     heads = np.ascontiguousarray(heads, dtype=np.int64).ravel()
     if n <= 0:
         raise InputError(f"a graph needs at least one node, got n_nodes={n_nodes}")
-    if tails.shape != heads.shape or np.shape(caps) != tails.shape or np.shape(rev_caps) != tails.shape:
+    if (tails.shape != heads.shape or np.shape(caps) != tails.shape
+            or np.shape(rev_caps) != tails.shape):
         raise InputError("tails, heads, caps and rev_caps must be 1-D arrays of one length")
     if np.shape(source_caps) != (n,) or np.shape(sink_caps) != (n,):
         raise InputError(f"source_caps and sink_caps must have shape ({n},)")

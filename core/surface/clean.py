@@ -175,7 +175,10 @@ def clean_mesh(mesh, min_faces=None, min_fraction=0.01, keep_largest=False):
             keep_c = sizes == sizes.max()
             keep_c[np.argmax(sizes):][1:] = False
         else:
-            thr = int(min_faces) if min_faces is not None else max(1, int(min_fraction * sizes.max()))
+            if min_faces is not None:
+                thr = int(min_faces)
+            else:
+                thr = max(1, int(min_fraction * sizes.max()))
             keep_c = sizes >= thr
         removed = int(count - keep_c.sum())
         f = f[keep_c[lab]]

@@ -98,7 +98,8 @@ def fuse(results, method="tsdf", clean=True, progress=None, cancelled=None, **pa
             mesh = poisson_reconstruct(pts, nrm, progress=progress, cancelled=cancelled, **params)
             if cols is not None and len(mesh.vertices):
                 from ._common import kdtree
-                mesh.colors = cols[kdtree(pts).query(mesh.vertices, workers=-1)[1]].astype(np.float32)
+                nearest = kdtree(pts).query(mesh.vertices, workers=-1)[1]
+                mesh.colors = cols[nearest].astype(np.float32)
     if clean and len(mesh.faces):
         mesh, _ = clean_mesh(mesh)
     return mesh

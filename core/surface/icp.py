@@ -181,8 +181,10 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
     diag = max(diagonal(tgt), 1e-300)
     tree = kdtree(tgt)
     if method == "point_to_plane":
-        nrm = estimate_normals(tgt, k=k_normals, orient="none", tree=tree) \
-            if target_normals is None else as_normals(target_normals, len(tgt), "icp target normals")
+        if target_normals is None:
+            nrm = estimate_normals(tgt, k=k_normals, orient="none", tree=tree)
+        else:
+            nrm = as_normals(target_normals, len(tgt), "icp target normals")
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(src))
     levels = max(1, int(levels))

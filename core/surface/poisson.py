@@ -2,10 +2,10 @@
 Hoppe 2013) on a dense grid.
 
 The oriented points define a vector field ``V``: each normal, weighted by the surface area
-its point stands for (``h^2 / density``, the density of samples per cell from a blurred splat of the points), is splatted
-trilinearly onto the faces of a cell-centred grid of ``2**depth`` cells per side (a staggered,
-MAC-style layout, so divergence and gradient are exact adjoints) and blurred once by
-``[1 2 1] / 4`` along each axis. The indicator ``u`` (1
+its point stands for (``h^2 / density``, the density of samples per cell from a blurred splat
+of the points), is splatted trilinearly onto the faces of a cell-centred grid of ``2**depth``
+cells per side (a staggered, MAC-style layout, so divergence and gradient are exact adjoints)
+and blurred once by ``[1 2 1] / 4`` along each axis. The indicator ``u`` (1
 inside, 0 outside, Dirichlet 0 at the grid boundary) minimises
 
     ``sum_faces (grad u + V)^2 + alpha sum_p w_p (u(p) - 1/2)^2``
@@ -158,9 +158,8 @@ def _screen_add(u, out, g, w, alpha):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, jacobi):
-    """One k-row of ``c (6 x - sum of neighbours) + alpha D x`` (zero outside the grid), or of
-    a damped Jacobi sweep on it; the inner loop has no branches so it vectorises."""
+def _stencil_row(x, i, j, zero, c, D, alpha, out):
+    """One k-row of ``c (6 x - sum of neighbours) + alpha D x`` (zero outside the grid)."""
     nx, ny, nz = x.shape
     xa = x[i - 1, j] if i > 0 else zero
     xb = x[i + 1, j] if i < nx - 1 else zero
@@ -168,7 +167,6 @@ def _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, jacobi):
     xd = x[i, j + 1] if j < ny - 1 else zero
     xr = x[i, j]
     Dr = D[i, j]
-    br = b[i, j]
     o = out[i, j]
     for k in range(nz):
         s = xa[k] + xb[k] + xc[k] + xd[k]
@@ -176,11 +174,7 @@ def _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, jacobi):
             s += xr[k - 1]
         if k < nz - 1:
             s += xr[k + 1]
-        ax = c * (6.0 * xr[k] - s) + alpha * Dr[k] * xr[k]
-        if jacobi:
-            o[k] = xr[k] + omega * (br[k] - ax) / (6.0 * c + alpha * Dr[k])
-        else:
-            o[k] = ax
+        o[k] = c * (6.0 * xr[k] - s) + alpha * Dr[k] * xr[k]
 
 
 def _apply_py(x, c, D, alpha, out):
@@ -189,16 +183,7 @@ def _apply_py(x, c, D, alpha, out):
     zero = np.zeros(nz, x.dtype)
     for i in numba.prange(nx):
         for j in range(ny):
-            _stencil_row(x, i, j, zero, c, D, alpha, x, 0.0, out, False)
-
-
-def _jacobi_py(x, b, c, D, alpha, omega, out):
-    """out = x + omega (b - A x) / diag(A)."""
-    nx, ny, nz = x.shape
-    zero = np.zeros(nz, x.dtype)
-    for i in numba.prange(nx):
-        for j in range(ny):
-            _stencil_row(x, i, j, zero, c, D, alpha, b, omega, out, True)
+            _stencil_row(x, i, j, zero, c, D, alpha, out)
 
 
 def _gauss_seidel_py(x, b, c, D, alpha, color):
@@ -333,7 +318,6 @@ def _pair(fn):
 
 
 _apply = _pair(_apply_py)
-_jacobi = _pair(_jacobi_py)
 _gauss_seidel = _pair(_gauss_seidel_py)
 _restrict = _pair(_restrict_py)
 _prolong_add = _pair(_prolong_add_py)
@@ -345,7 +329,7 @@ _jacobi_update = _pair(_jacobi_update_py)
 
 # --- multigrid-preconditioned conjugate gradients ------------------------------------------
 class _Hierarchy:
-    _omega = 2.0 / 3.0  # damped Jacobi weight
+    _omega = 2.0 / 3.0  # damped Jacobi weight at the finest level
 
     def __init__(self, n, D0, alpha, smooth=1, coarsest=4, fine_apply=None):
         self.alpha = alpha
@@ -359,7 +343,8 @@ class _Hierarchy:
         while True:
             self.levels.append({"c": 4.0 ** (-level), "D": D, "shape": D.shape,
                                 "x": np.zeros(D.shape, np.float32),
-                                "t": np.zeros(D.shape, np.float32),
+                                "t": np.zeros(D.shape if level == 0 else (1, 1, 1),
+                                              np.float32),
                                 "r": np.zeros(D.shape, np.float32),
                                 "b": np.zeros(D.shape, np.float32)})
             if size <= coarsest or size % 2:
@@ -551,7 +536,6 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
     D0 = np.zeros((n, n, n), np.float32)
     _splat_squared(D0, g, w)
     check_cancelled(cancelled)
-    zeros = np.zeros((1, 1, 1), np.float32)
 
     def apply_A(x, out):
         _apply(x, 1.0, D0, 0.0, out)
@@ -562,7 +546,6 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
     report(progress, 0.1, "poisson: solving")
     u, its, rel = _pcg(rhs, apply_A, hier.vcycle, float(tolerance), int(max_iterations),
                        cancelled, None)
-    del zeros
     report(progress, 0.8, "poisson: extracting the surface")
     iso = float(np.mean(_sample(u, g)))
     from skimage.measure import marching_cubes

@@ -317,7 +317,8 @@ def tsdf_fuse(depth_maps, cameras=None, colors=None, *, voxel_size=None, resolut
         ``weight``; with ``return_volume`` a tuple ``(mesh, volume)``.
     """
     if weighting not in WEIGHTINGS:
-        raise InputError(f"tsdf_fuse: weighting {weighting!r} is not one of {', '.join(WEIGHTINGS)}")
+        raise InputError(f"tsdf_fuse: weighting {weighting!r} is not one of "
+                         f"{', '.join(WEIGHTINGS)}")
     views = _inputs(depth_maps, cameras, colors)
     if bounds is None:
         pts = np.concatenate([cam.backproject(d).reshape(-1, 3) for cam, d, _ in views])
