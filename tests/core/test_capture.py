@@ -96,3 +96,17 @@ def test_symlink_escape_is_refused(tmp_path):
     path.write_text(json.dumps(doc))
     with pytest.raises(CaptureError, match="outside"):
         Capture.load(tmp_path / "cap")
+
+
+def test_every_package_is_declared_in_pyproject():
+    """A non-editable install must carry every subpackage of the extension."""
+    import pathlib
+    import tomllib
+    root = pathlib.Path(__file__).resolve().parents[2]
+    declared = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"scanlab"}
+    for init in root.glob("**/__init__.py"):
+        rel = init.parent.relative_to(root)
+        if rel.parts and rel.parts[0] in ("addon", "core", "operators"):
+            found.add(".".join(("scanlab",) + rel.parts))
+    assert found <= declared, sorted(found - declared)
