@@ -200,6 +200,7 @@ def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=Non
     result = m.run(cap, values, progress=progress, cancelled=cancelled)
     seconds = time.perf_counter() - t0
     files = save_result(result, folder)
+    files += _save_previews(result, cap, folder)
     metrics = {"method": m.name, "rig": cap.rig, "params": values,
                "timings": {"reconstruction_s": round(seconds, 3), **(extra_timings or {})}}
     metrics.update(evaluate_result(result, cap))
@@ -215,6 +216,37 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(type(o))
+
+
+def _save_previews(result, cap, folder):
+    """PNG pictures beside the data files: disparity, depth error against the ground truth,
+    a DSI slice, normal map. Returns the names written."""
+    from .report import colorize, error_image, normals_image
+    from .core.io.images import write_png
+    written = []
+    if result.kind == "depth":
+        if result.disparity is not None:
+            write_png(os.path.join(folder, "disparity.png"), colorize(result.disparity))
+            written.append("disparity.png")
+        cam = result.camera
+        if cap.has_ground_truth(cam.name, "depth") and cap.diagonal:
+            gt = cap.gt(cam.name, "depth")
+            known = np.isfinite(gt) & (result.mask if result.mask is not None else True)
+            err = np.abs(result.depth - gt)
+            write_png(os.path.join(folder, "depth_error.png"),
+                      error_image(err, 0.01 * cap.diagonal / 4, known))
+            written.append("depth_error.png")
+        dsi = result.extras.get("dsi")
+        if dsi is not None:
+            from .core.stereo.postprocess import dsi_slice, save_dsi
+            save_dsi(os.path.join(folder, "dsi.npz"), dsi,
+                     int(result.extras.get("min_disparity", 0)))
+            write_png(os.path.join(folder, "dsi_row.png"), colorize(dsi_slice(dsi, row=dsi.shape[0] // 2)))
+            written += ["dsi.npz", "dsi_row.png"]
+    elif result.kind == "normals":
+        write_png(os.path.join(folder, "normals.png"), normals_image(result.normals, result.mask))
+        written.append("normals.png")
+    return written
 
 
 def save_result(result, folder):

@@ -133,6 +133,24 @@ def _parser():
     s.add_argument("--threshold", type=float, default=1.0)
     s.add_argument("--error-image", metavar="PNG", help="where to write the error image")
 
+    s = sub.add_parser("align", help="ICP: align SOURCE.ply to TARGET.ply; prints the 4x4 "
+                       "transform and the RMSE")
+    s.add_argument("source", metavar="SOURCE.ply")
+    s.add_argument("target", metavar="TARGET.ply")
+    s.add_argument("--out", required=True, metavar="ALIGNED.ply")
+    s.add_argument("--method", default="point_to_plane", choices=("point_to_plane", "point_to_point"))
+    s.add_argument("--trim", type=float, default=0.9, help="fraction of closest pairs kept")
+    s.add_argument("--max-distance", type=float, help="reject pairs farther apart (metres)")
+    s.add_argument("--force", action="store_true")
+
+    s = sub.add_parser("mesh", help="a watertight mesh from oriented points (Poisson or TSDF)")
+    s.add_argument("points", metavar="POINTS.ply")
+    s.add_argument("--method", default="poisson", choices=("poisson", "tsdf"))
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="poisson: depth, screening, trim; tsdf: resolution, voxel_size, truncation")
+    s.add_argument("--out", required=True, metavar="MESH.ply")
+    s.add_argument("--force", action="store_true")
+
     s = sub.add_parser("export", help="a capture as a COLMAP model, nerfstudio transforms.json "
                        "or Middlebury stereo folder")
     s.add_argument("capture", metavar="CAPTURE")
@@ -273,6 +291,48 @@ def _cmd_evaluate(args, progress):
     return 0
 
 
+def _refuse_existing(path, force):
+    from .core.errors import ScanLabError
+    if os.path.exists(path) and not force:
+        raise ScanLabError(f"{path} already exists; pass --force to replace it")
+
+
+def _cmd_align(args, progress):
+    import numpy as np
+    from .core.surface import align_files
+    _refuse_existing(args.out, args.force)
+    params = {"method": args.method, "trim": args.trim}
+    if args.max_distance is not None:
+        params["max_distance"] = args.max_distance
+    T, rmse = align_files(args.source, args.target, args.out, **params)
+    print(np.array2string(np.asarray(T), precision=6, suppress_small=True))
+    print(f"rmse: {rmse:.6g} m")
+    print(f"aligned copy of {args.source} written to {args.out}")
+    return 0
+
+
+_MESH_PARAMS = {"depth": int, "screening": float, "trim": float, "resolution": int,
+                "voxel_size": float, "truncation": float}
+
+
+def _cmd_mesh(args, progress):
+    from .core.errors import InputError
+    from .core.surface import mesh_file
+    _refuse_existing(args.out, args.force)
+    params = {}
+    for k, v in _parse_set(args.set).items():
+        if k not in _MESH_PARAMS:
+            raise InputError(f"--set {k}: mesh takes {', '.join(_MESH_PARAMS)}")
+        try:
+            params[k] = _MESH_PARAMS[k](v)
+        except ValueError:
+            raise InputError(f"--set {k}={v!r} is not a {_MESH_PARAMS[k].__name__}") from None
+    mesh = mesh_file(args.points, args.method, args.out, **params)
+    print(f"{args.method}: {len(mesh.vertices)} vertices, {len(mesh.faces)} faces written to "
+          f"{args.out}")
+    return 0
+
+
 def _cmd_export(args, progress):
     from .core.io.exchange import export_capture
     path = export_capture(args.capture, args.format, args.out, overwrite=args.force)
@@ -306,7 +366,7 @@ def main(argv=None):
     handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
                "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
                "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo,
-               "export": _cmd_export, "import-capture": _cmd_import_capture}[args.command]
+               "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture}[args.command]
     try:
         return handler(args, progress)
     except (ScanLabError, UsageError) as err:

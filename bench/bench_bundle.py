@@ -77,11 +77,11 @@ def main():
     kw = dict(refine_focal=True, refine_distortion=True, shared_intrinsics=False, huber_px=0.0,
               max_iterations=100, tolerance=1e-10)
     bundle_adjust(*args, **dict(kw, max_iterations=2))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ours = bundle_adjust(*args, **kw)
-    t_ours = time.perf_counter() - t0
-    print(f"ours: {t_ours:.2f} s, cost {ours.cost:.6g} after {ours.iterations} iterations "
-          "(compiled before timing)", flush=True)
+    t_ours, c_ours = time.perf_counter() - t0, time.process_time() - c0
+    print(f"ours: {t_ours:.2f} s (cpu {c_ours:.2f} s), cost {ours.cost:.6g} after "
+          f"{ours.iterations} iterations (compiled before timing)", flush=True)
 
     # --- scipy: same model, same start, same cost ---
     x0 = np.concatenate([np.concatenate([np.array([rotation_to_axis_angle(R) for R in Rs0]),
@@ -100,20 +100,21 @@ def main():
     for s in range(3):
         A[2 * rows, n_c * 9 + pi * 3 + s] = 1
         A[2 * rows + 1, n_c * 9 + pi * 3 + s] = 1
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sp = least_squares(fun, x0, jac_sparsity=A, x_scale="jac", ftol=1e-8, method="trf",
                        tr_solver="lsmr")
-    t_sp = time.perf_counter() - t0
+    t_sp, c_sp = time.perf_counter() - t0, time.process_time() - c0
     cost_sp = 0.5 * np.sum(fun(sp.x) ** 2)
     cost_start = 0.5 * np.sum(fun(x0) ** 2)
 
     print(f"start cost {cost_start:.6g}")
-    print(f"{'solver':<34}{'time s':>10}{'final cost':>16}{'iterations':>12}")
-    print(f"{'scanlab LM + Schur (numba)':<34}{t_ours:>10.2f}{ours.cost:>16.6g}"
+    print(f"{'solver':<34}{'wall s':>10}{'cpu s':>10}{'final cost':>16}{'iterations':>12}")
+    print(f"{'scanlab LM + Schur (numba)':<34}{t_ours:>10.2f}{c_ours:>10.2f}{ours.cost:>16.6g}"
           f"{ours.iterations:>12d}")
-    print(f"{'scipy least_squares trf+lsmr':<34}{t_sp:>10.2f}{cost_sp:>16.6g}{sp.nfev:>12d}"
-          " (nfev)")
-    print(f"speed-up {t_sp / t_ours:.1f}x; cost ratio ours / scipy {ours.cost / cost_sp:.4f}")
+    print(f"{'scipy least_squares trf+lsmr':<34}{t_sp:>10.2f}{c_sp:>10.2f}{cost_sp:>16.6g}"
+          f"{sp.nfev:>12d} (nfev)")
+    print(f"speed-up {t_sp / t_ours:.1f}x wall, {c_sp / c_ours:.1f}x cpu; "
+          f"cost ratio ours / scipy {ours.cost / cost_sp:.4f}")
 
 
 if __name__ == "__main__":

@@ -139,14 +139,15 @@ def sturm_triggs_cameras(uv, K, iterations=100, progress=None, cancelled=None):
     return Rs, ts, X, placed
 
 
-def _perspective_rms(Rs, ts, X, uv, K, placed):
-    ok = np.isfinite(X[:, 0])
-    vis = np.all(np.isfinite(uv), axis=2) & placed[:, None] & ok[None]
-    pt, ci = np.nonzero(vis.T)
-    if len(pt) == 0:
+def _twin_cost(cand, uv, K, placed, params, iterations=3):
+    """Cost after a few perspective bundle-adjustment iterations from one Necker twin."""
+    Rs, ts, X, _ = cand
+    try:
+        res = refine(np.nan_to_num(Rs), np.nan_to_num(ts), X, uv, K, placed, False, False, 1.0,
+                     iterations)[0]
+    except InputError:
         return np.inf
-    e = reprojection_errors(Rs, np.nan_to_num(ts), np.nan_to_num(X), ci, pt, uv[ci, pt], K)
-    return float(np.sqrt(np.mean(e ** 2)))
+    return res.cost
 
 
 def _observations(uv, placed, X):
@@ -297,8 +298,8 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     cands, placed, arms = factorization_cameras(tr.uv, K, ortho,
                                                 known_scale=K[0, 0] if known else None)
     report(progress, 0.9, "factorization done")
-    if not ortho:   # the twin that perspective foreshortening prefers
-        errs = [_perspective_rms(c[0], c[1], c[2], tr.uv, K, placed) for c in cands]
+    if not ortho:   # the twin that perspective foreshortening prefers (a short adjustment)
+        errs = [_twin_cost(c, tr.uv, K, placed, params) for c in cands]
         cands = [cands[int(np.argmin(errs))]]
     Rs, ts, X, s = cands[0]
     ok = np.isfinite(X[:, 0])

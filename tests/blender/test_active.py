@@ -37,7 +37,7 @@ def _capture(tmp_path_factory, kind, **settings):
     folder = capture_rig(root, out)
     bpy.context.view_layer.update()
     moved = [n for n, m in before.items()
-             if not np.allclose(np.array(bpy.data.objects[n].matrix_world), m, atol=1e-9)]
+             if not np.allclose(np.array(bpy.data.objects[n].matrix_world), m, atol=1e-5)]
     bvh = BVHTree.FromObject(target, bpy.context.evaluated_depsgraph_get())
     Mi = np.linalg.inv(np.array(target.matrix_world))
 

@@ -101,3 +101,32 @@ def test_evaluate_counts_missing_estimates_as_bad(tmp_path):
     ev = run("evaluate", str(tmp_path / "est.pfm"), str(tmp_path / "gt.pfm"))
     assert ev.returncode == 0, ev.stderr
     assert "bad  50.00 %" in ev.stdout
+
+
+def test_align_and_mesh_commands(tmp_path):
+    from scanlab.core.io.ply import read_ply, write_ply
+    from scanlab.core.surface.synthetic import bumpy_object, sphere_points
+    pts, nrm = bumpy_object(20000)[:2]  # not symmetric, so the pose is defined
+    a = np.radians(5.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    moved = pts @ R.T + [0.01, -0.02, 0.005]
+    write_ply(tmp_path / "target.ply", pts, normals=nrm)
+    write_ply(tmp_path / "source.ply", moved, normals=nrm @ R.T)
+    out = run("align", str(tmp_path / "source.ply"), str(tmp_path / "target.ply"),
+              "--out", str(tmp_path / "aligned.ply"))
+    assert out.returncode == 0, out.stderr
+    rmse = float(next(ln for ln in out.stdout.splitlines() if ln.startswith("rmse:")).split()[1])
+    assert rmse < 1e-4
+    aligned = read_ply(tmp_path / "aligned.ply")["points"]
+    assert np.abs(aligned - pts).max() < 1e-3  # same points, same order, moved back
+    sph, sph_n = sphere_points(20000, radius=0.5, seed=3)[:2]
+    write_ply(tmp_path / "sphere.ply", sph, normals=sph_n)
+    mesh = run("mesh", str(tmp_path / "sphere.ply"), "--method", "poisson", "--set", "depth=6",
+               "--out", str(tmp_path / "mesh.ply"))
+    assert mesh.returncode == 0, mesh.stderr
+    v = read_ply(tmp_path / "mesh.ply")["points"]
+    r = np.linalg.norm(v, axis=1)
+    assert np.quantile(np.abs(r - 0.5), 0.9) < 0.01  # within 1 % of the diameter for 90 %
+    bad = run("mesh", str(tmp_path / "sphere.ply"), "--set", "colour=1", "--out",
+              str(tmp_path / "m2.ply"))
+    assert bad.returncode == 2 and "colour" in bad.stderr

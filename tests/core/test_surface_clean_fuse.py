@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 from skimage.measure import marching_cubes
 
-from core.camera import Camera, intrinsics, look_at
-from core.errors import InputError
-from core.io.ply import read_ply, write_ply
-from core.results import DepthMap, Mesh, PointCloud
-from core.surface import align_files, boundary_loops, clean_mesh, fuse, mesh_file
-from core.surface._common import rigid, rodrigues, rotation_angle_deg, transform_points
-from core.surface.synthetic import bumpy_object, scan_of, sphere_depth, sphere_points
+from scanlab.core.camera import Camera, intrinsics, look_at
+from scanlab.core.errors import InputError
+from scanlab.core.io.ply import read_ply, write_ply
+from scanlab.core.results import DepthMap, Mesh, PointCloud
+from scanlab.core.surface import align_files, boundary_loops, clean_mesh, fuse, mesh_file
+from scanlab.core.surface._common import rigid, rodrigues, rotation_angle_deg, transform_points
+from scanlab.core.surface.synthetic import bumpy_object, scan_of, sphere_depth, sphere_points
 
 
 def _ball(r, c, n=24):

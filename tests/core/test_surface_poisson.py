@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from core.errors import InputError
-from core.metrics import accuracy_completeness
-from core.surface import boundary_loops, poisson_reconstruct, signed_volume
-from core.surface.synthetic import sphere_points, torus_points
+from scanlab.core.errors import InputError
+from scanlab.core.metrics import accuracy_completeness
+from scanlab.core.surface import boundary_loops, poisson_reconstruct, signed_volume
+from scanlab.core.surface.synthetic import sphere_points, torus_points
 
 NOISE = 5e-4        # point noise, fraction of the diagonal
 NORMAL_NOISE = 5.0  # degrees

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from skimage.measure import marching_cubes
 
-from core.camera import Camera, intrinsics, look_at
-from core.errors import InputError
-from core.results import Mesh
-from core.surface import bake_texture, render_textured, uv_atlas
-from core.surface.synthetic import render_textured_sphere
+from scanlab.core.camera import Camera, intrinsics, look_at
+from scanlab.core.errors import InputError
+from scanlab.core.results import Mesh
+from scanlab.core.surface import bake_texture, render_textured, uv_atlas
+from scanlab.core.surface.synthetic import render_textured_sphere
 
 R = 0.5
 

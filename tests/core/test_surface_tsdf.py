@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from core.camera import Camera, intrinsics, look_at
-from core.errors import InputError, MemoryLimitError
-from core.results import DepthMap
-from core.surface import clean_mesh, fuse, tsdf_from_points, tsdf_fuse
-from core.surface.synthetic import box_depth, render_textured_sphere, sphere_points, sphere_texture
+from scanlab.core.camera import Camera, intrinsics, look_at
+from scanlab.core.errors import InputError, MemoryLimitError
+from scanlab.core.results import DepthMap
+from scanlab.core.surface import clean_mesh, fuse, tsdf_from_points, tsdf_fuse
+from scanlab.core.surface.synthetic import box_depth, render_textured_sphere, sphere_points, sphere_texture
 
 R = 0.5
 DIAG = 2 * R * np.sqrt(3)
