@@ -32,7 +32,9 @@ test-blender: setup
 	$(PY) -m pytest -q -m blender $(PYTEST_ARGS)
 
 bench: setup
-	$(PY) -m bench
+	$(PY) -m pip install -q -r bench/requirements.txt
+	@ldconfig -p | grep -q libusb-1.0 || { command -v apt-get >/dev/null && (apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null)); } || echo "libusb-1.0-0 missing: the Open3D comparisons will be skipped"
+	$(PY) -m bench $(BENCH)
 
 extension: setup
 	mkdir -p dist

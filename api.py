@@ -315,8 +315,14 @@ def evaluate_result(result, cap):
             }
     elif result.kind == "voxels":
         pts = result.surface_points().points
-    elif result.kind in ("points", "mesh", "cameras"):
-        pts = result.points if result.kind != "cameras" else result.points.points
+    elif result.kind in ("points", "mesh"):
+        pts = result.points
+    elif result.kind == "cameras":
+        pts = result.points.points
+        # the similarity that maps the reconstruction onto the world, and pose errors
+        for key in ("similarity", "metrics"):
+            if key in result.extras:
+                out["cameras" if key == "metrics" else key] = result.extras[key]
     elif result.kind == "normals":
         cam = result.camera
         if cap.has_ground_truth(cam.name, "normals"):

@@ -143,6 +143,12 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
                "completeness at 1 % (%)": 100 * surf.get("completeness", float("nan"))}
         if "normals" in met:
             row["mean normal error (deg)"] = met["normals"]["mean_angle_deg"]
+        if "cameras" in met:
+            cm = met["cameras"]
+            row["frames placed"] = f"{cm.get('frames_placed', '?')} of {len(cap.cameras)}"
+            row["rotation error, mean (deg)"] = cm.get("rotation_error_deg_mean", float("nan"))
+            row["centre error, mean (% orbit)"] = 100 * cm.get("center_error_mean_frac_diameter",
+                                                               float("nan"))
         row["time (s)"] = met["timings"]["reconstruction_s"]
         rows.append(row)
     keys = []
@@ -163,7 +169,7 @@ RIG_SECTIONS = [
      "Photometric methods: light dome", "One camera, a dome of 12 distant lights, a chrome "
      "sphere and a diffuse reference sphere in view."),
     ("orbit", DEMO_ASSET, {"frames": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
-     "Structure from motion: orbit", "One camera orbiting the demo object; the true poses are "
+     "Structure from motion: orbit", "One camera orbiting the demo scene; the true poses are "
      "ground truth only."),
 ]
 

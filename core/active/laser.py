@@ -36,6 +36,9 @@ PARAMS = (
           "ambient (image units)", min=0.0),
     Param("max_width", int, 12, "drop runs wider than this (pixels): reflections, the sheet "
           "seen edge-on", min=1, max=1000),
+    Param("normalize", bool, True, "divide each frame's residual by the ambient image (an "
+          "albedo estimate) before finding the centres, so surface texture under the stripe "
+          "does not pull them; needs a lit ambient (room light)"),
     Param("direction", str, "auto", "search the stripe along rows or columns (auto: across "
           "the sheet's image line)", choices=("auto", "rows", "columns")),
     Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "
@@ -234,7 +237,11 @@ def run_laser(capture, params, progress=None, cancelled=None):
         along = params["direction"]
         if along == "auto":
             along = scan_direction(cam, rig_plane) if rig_plane is not None else "rows"
-        uv, _ = stripe_centres(stack[n] - ambient, params["threshold"], params["min_peak"],
+        resid = stack[n] - ambient
+        if params.get("normalize", False):
+            resid = resid / np.maximum(ambient, 1e-3 * float(ambient.max()) + 1e-12)
+            resid *= float(np.median(ambient))
+        uv, _ = stripe_centres(resid, params["threshold"], params["min_peak"],
                                params["max_width"], params["estimator"], along)
         if len(uv) == 0:
             continue
