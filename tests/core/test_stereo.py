@@ -1,7 +1,5 @@
 """Two-view stereo foundation: ssd, evaluation, rectification, the capture adapter, bad input."""
 
-import sys
-import pathlib
 
 import numpy as np
 import pytest
@@ -12,8 +10,7 @@ from scanlab.core.stereo.evaluate import bad_pixel_rate, error_image, evaluate, 
 from scanlab.core.stereo.rectify import (depth_resolution, disparity_to_depth, is_rectified,
                                          rectify_pair)
 
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import test_stereo_synth as stereo_synth  # noqa: E402
+from . import test_stereo_synth as stereo_synth
 
 
 @pytest.fixture(scope="module")

@@ -236,7 +236,7 @@ def test_triangulate_points_general_rig():
     import sys
     import pathlib
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    import test_stereo_synth as stereo_synth
+    from . import test_stereo_synth as stereo_synth
     cap = stereo_synth.capture(toe_in_deg=6.0, yaw_right_deg=3.0)
     c1, c2 = cap.camera("left"), cap.camera("right")
     X = np.random.default_rng(7).uniform(-0.4, 0.4, (25, 3))
@@ -276,7 +276,7 @@ def test_every_method_runs_on_a_toed_in_capture(name, params, bound):
     import sys
     import pathlib
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
-    import test_stereo_synth as stereo_synth
+    from . import test_stereo_synth as stereo_synth
     cap = stereo_synth.capture(toe_in_deg=4.0)
     m = registry.get(name)
     res = m.run(cap, m.resolve(params))
