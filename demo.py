@@ -168,6 +168,19 @@ RIG_SECTIONS = [
                                "reference_spheres": True},
      "Photometric methods: light dome", "One camera, a dome of 12 distant lights, a chrome "
      "sphere and a diffuse reference sphere in view."),
+    ("structured_light", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 8},
+     "Active: structured light", "A projector (a spot light with an image texture) shows Gray "
+     "codes and phase-shifted sinusoids; one camera."),
+    ("laser_sheet", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 16,
+                               "steps": 40},
+     "Active: laser sheet", "A laser plane swept across the object, one camera."),
+    ("shadow", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 16, "steps": 80},
+     "Active: shadow scanning", "A desk lamp and a stick whose shadow sweeps the object "
+     "(Bouguet and Perona)."),
+    ("tof", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 4},
+     "Active: time of flight", "A time-of-flight camera with 20 ps timing jitter."),
+    ("spacetime", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 8},
+     "Active: spacetime stereo", "Two cameras and a projector showing random patterns."),
     ("orbit", DEMO_ASSET, {"frames": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
      "Structure from motion: orbit", "One camera orbiting the demo scene; the true poses are "
      "ground truth only."),

@@ -13,6 +13,7 @@ import bmesh
 import numpy as np
 
 from ..core.errors import InputError
+from .materials import node_material
 
 #: Names accepted by :func:`build_asset` (and by ``load_object`` / the command line).
 ASSETS = ("demo", "sphere", "cup", "suzanne")
@@ -40,14 +41,10 @@ def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.
     base, dark : (3,) float
         Linear RGB of the light and dark ends of the pattern.
     """
-    mat = bpy.data.materials.get(name)
-    if mat is not None:
+    mat, created = node_material(name)
+    if not created:
         return mat
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
     nt = mat.node_tree
-    nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
     bsdf.inputs["Roughness"].default_value = 0.0

@@ -14,6 +14,7 @@ import numpy as np
 from ..core import results as R
 from ..core.errors import InputError
 from ..core.io.ply import read_ply
+from .materials import node_material
 
 COLOR_ATTRIBUTE = "Col"
 RESULTS_COLLECTION = "ScanLab Results"
@@ -33,14 +34,10 @@ def results_collection(name=RESULTS_COLLECTION, scene=None):
 
 def color_material(name=_MATERIAL):
     """A material whose base colour is the ``Col`` attribute (geometry or instancer)."""
-    mat = bpy.data.materials.get(name)
-    if mat is not None:
+    mat, created = node_material(name)
+    if not created:
         return mat
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
     nt = mat.node_tree
-    nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 1.0

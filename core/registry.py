@@ -12,7 +12,7 @@ no estimate) for rectified image pairs.
 """
 
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
 from .errors import RegistryError

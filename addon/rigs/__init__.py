@@ -388,6 +388,15 @@ def new_light(root, name, index, light_type, local_matrix, strength, **attrs):
     return _link_child(root, obj, name, index, local_matrix)
 
 
+def add_key_light(root, distance, direction=(-0.4, -0.5, 1.0), strength=3.0):
+    """The rig's key light: a sun from ``direction`` (rig axes, towards the light) at
+    ``distance``, 2 degrees wide so shadows stay crisp."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    return new_light(root, "key", 0, "SUN", look_matrix(d * distance, [0.0, 0.0, 0.0]), strength,
+                     angle=math.radians(2.0))
+
+
 def look_matrix(eye, target, up=(0.0, 0.0, 1.0)):
     """A Blender object matrix at ``eye`` whose -Z looks at ``target`` with +Y towards ``up``."""
     eye = np.asarray(eye, float)

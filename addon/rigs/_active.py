@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import INDEX_PROP, NAME_PROP, SENSOR_MM, look_matrix, target_bounds, target_points
+from . import NAME_PROP, SENSOR_MM, target_bounds, target_points
 from . import stereo as _stereo
 
 ELEVATION_DEG = 20.0

@@ -35,6 +35,7 @@ from mathutils import Matrix
 from . import (DERIVED_PROP, INDEX_PROP, NAME_PROP, SENSOR_MM, look_matrix, new_camera,
                new_light, rig_cameras, rig_lights, target_bounds, target_points)
 from ...core.errors import InputError
+from ..materials import node_material
 from ...core.photometric.synthetic import dome_directions
 from ..convert import fov_half_angles
 
@@ -83,14 +84,10 @@ def _sphere_points(centres, r, n=64):
 
 
 def _material(name, kind):
-    mat = bpy.data.materials.get(name)
-    if mat is not None:
+    mat, created = node_material(name)
+    if not created:
         return mat
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
     nt = mat.node_tree
-    nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     if kind == "chrome":
         bsdf = nt.nodes.new("ShaderNodeBsdfGlossy")

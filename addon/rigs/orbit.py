@@ -18,7 +18,7 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, SENSOR_MM, look_matrix, new_camera, new_light, rig_cameras, \
+from . import DERIVED_PROP, add_key_light, SENSOR_MM, look_matrix, new_camera, rig_cameras, \
     target_bounds, target_points
 from ...core.errors import InputError
 from ..convert import fov_half_angles
@@ -74,10 +74,7 @@ def build(root, target, settings):
             min(settings["resolution_x"], settings["resolution_y"])
     root[DERIVED_PROP] = {"distance": distance, "radius": radius, "centre": centre.tolist()}
     root["scanlab_path"] = np.concatenate([eyes, looks], axis=1).ravel().tolist()
-    key = np.array([-0.4, -0.5, 1.0])
-    key /= np.linalg.norm(key)
-    new_light(root, "key", 0, "SUN", look_matrix(key * distance, [0.0, 0.0, 0.0]), 3.0,
-              angle=math.radians(2.0))
+    add_key_light(root, distance)
 
 
 def frames(root):

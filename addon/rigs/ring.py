@@ -10,12 +10,11 @@ Every camera gets ground truth (object masks for the silhouettes) unless the rig
 own list.
 """
 
-import math
 
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, GT_PROP, look_matrix, new_camera, new_light, rig_cameras
+from . import DERIVED_PROP, add_key_light, GT_PROP, look_matrix, new_camera, rig_cameras
 from ...core.multiview.layout import hemisphere_eyes, ring_eyes
 from .turntable import _fit
 
@@ -48,10 +47,7 @@ def build(root, target, settings):
     root[DERIVED_PROP] = {"distance": distance, "radius": radius, "centre": centre.tolist()}
     if not str(root.get(GT_PROP, "")).strip():
         root[GT_PROP] = "all"  # the silhouette methods need every view's object mask
-    key = np.array([-0.4, -0.5, 1.0])
-    key /= np.linalg.norm(key)
-    new_light(root, "key", 0, "SUN", look_matrix(key * distance, [0.0, 0.0, 0.0]), 3.0,
-              angle=math.radians(2.0))
+    add_key_light(root, distance)
 
 
 def frames(root):

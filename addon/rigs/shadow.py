@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, NAME_PROP, look_matrix, new_camera, new_light, rig_cameras, rig_lights
+from . import DERIVED_PROP, NAME_PROP, look_matrix, new_camera, new_light, rig_cameras
 from . import _active
 
 ELEVATION_DEG = 30.0

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import (DERIVED_PROP, SENSOR_MM, look_matrix, new_camera, new_light, rig_cameras,
+from . import (DERIVED_PROP, SENSOR_MM, add_key_light, look_matrix, new_camera, rig_cameras,
                target_bounds, target_points)
 from ...core.errors import InputError
 from ..convert import fov_half_angles
@@ -91,10 +91,7 @@ def build(root, target, settings):
                    clip_start=min(0.1, d / 100.0), display_size=0.15 * d)
     # what "auto" resolved to; capture stores these in rig_params over the settings
     root[DERIVED_PROP] = {"baseline": b, "distance": d, "baseline_auto": not settings["baseline"]}
-    key_dir = np.array([-0.5, -0.6, 1.0])
-    key_dir /= np.linalg.norm(key_dir)
-    new_light(root, "key", 0, "SUN", look_matrix(key_dir * d, [0.0, 0.0, 0.0]), 3.0,
-              angle=math.radians(2.0))
+    add_key_light(root, d, direction=(-0.5, -0.6, 1.0))
 
 
 def frames(root):

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, GT_PROP, SENSOR_MM, look_matrix, new_camera, new_light, \
+from . import DERIVED_PROP, add_key_light, GT_PROP, SENSOR_MM, look_matrix, new_camera, \
     rig_cameras, target_bounds, target_points
 from ...core.errors import InputError
 from ...core.multiview.layout import turntable_eyes
@@ -56,10 +56,7 @@ def build(root, target, settings):
     root["scanlab_path"] = np.concatenate([eyes, angles[:, None]], axis=1).ravel().tolist()
     if not str(root.get(GT_PROP, "")).strip():
         root[GT_PROP] = "all"  # the silhouette methods need every view's object mask
-    key = np.array([-0.4, -0.5, 1.0])
-    key /= np.linalg.norm(key)
-    new_light(root, "key", 0, "SUN", look_matrix(key * distance, [0.0, 0.0, 0.0]), 3.0,
-              angle=math.radians(2.0))
+    add_key_light(root, distance)
 
 
 def frames(root):

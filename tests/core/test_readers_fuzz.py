@@ -5,7 +5,6 @@ sizes declared in PLY / PFM headers.
 """
 
 import json
-import os
 import tracemalloc
 
 import numpy as np
