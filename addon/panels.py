@@ -6,7 +6,7 @@ import os
 import bpy
 
 from ..core import registry
-from . import rigs
+from . import convert, rigs
 
 
 class _Panel:
@@ -74,9 +74,31 @@ class SCANLAB_PT_rig(_Panel, bpy.types.Panel):
             if p.name in root.keys():
                 box.prop(root, f'["{p.name}"]', text=p.name.replace("_", " "))
         box.prop(root, '["scanlab_ground_truth"]', text="ground truth")
+        if kind == "stereo":
+            _depth_resolution(box, root)
         row = box.row(align=True)
         row.operator("scanlab.update_rig", icon="FILE_REFRESH")
         row.operator("scanlab.remove_rig", text="", icon="X")
+
+
+def stereo_depth_resolution(root):
+    """(Z, dZ) of a stereo rig: its distance to the object (metres) and the depth step of one
+    pixel of disparity there, dZ = Z^2 / (b f) (the error model of core.stereo.rectify)."""
+    from ..core.stereo.rectify import depth_resolution
+    derived = rigs.rig_derived(root)
+    cams = rigs.rig_cameras(root)
+    if "distance" not in derived or "baseline" not in derived or not cams:
+        return None
+    z, b = float(derived["distance"]), float(derived["baseline"])
+    f = convert.camera_from_blender(cams[0], bpy.context.scene).K[0, 0]
+    return z, float(depth_resolution(z, f, b, 1.0))
+
+
+def _depth_resolution(layout, root):
+    zd = stereo_depth_resolution(root)
+    if zd is not None:
+        layout.label(text=f"Depth step at {zd[0]:.2f} m: {zd[1] * 1000:.1f} mm per px of "
+                          f"disparity", icon="DRIVER_DISTANCE")
 
 
 class SCANLAB_PT_capture(_Panel, bpy.types.Panel):
@@ -111,8 +133,11 @@ class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):
             if hasattr(s.params, key):
                 col.prop(s.params, key)
         layout.prop(s, "result_dir", text="")
+        if method.result == "depth":
+            layout.prop(s, "import_as", expand=True)
         op = layout.operator("scanlab.reconstruct", icon="PLAY")
         op.method = s.method
+        op.import_as = s.import_as
 
 
 class SCANLAB_UL_results(bpy.types.UIList):

@@ -79,6 +79,11 @@ def make_settings_group(params_cls):
         result_dir: bpy.props.StringProperty(
             name="Result folder", subtype="DIR_PATH", default="//scanlab/result",
             description="Folder the reconstruction result is saved to ('' = do not save)")
+        import_as: bpy.props.EnumProperty(
+            name="Import as", default="SURFACE",
+            items=(("SURFACE", "Surface", "depth maps as a mesh that does not bridge depth jumps"),
+                   ("POINTS", "Points", "depth maps as a coloured point cloud")),
+            description="How an image-based result (depth map) is imported")
         params: bpy.props.PointerProperty(type=params_cls)
         results: bpy.props.CollectionProperty(type=SCANLAB_PG_result)
         results_index: bpy.props.IntProperty(default=0)

@@ -23,7 +23,8 @@ from ..core.capture import Capture
 from ..core.errors import CancelledError, ScanLabError
 from .common import abspath, parse_assignments, report_error, status
 
-_FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result")
+_FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result",
+          "import_as")
 
 
 def shared_params():
@@ -101,7 +102,9 @@ class _Base:
                 "scanlab_metrics": json.dumps(metrics, default=_plain)}
         obj = None
         if self.import_result:
-            obj = importers.import_result(result, f"{method.name} result", capture=capture,
+            shown = result.to_points() if result.kind == "depth" and \
+                self.import_as == "POINTS" else result
+            obj = importers.import_result(shown, f"{method.name} result", capture=capture,
                                           metadata=meta)
             item = s.results.add()
             item.object_name, item.method, item.folder = obj.name, method.name, saved
@@ -212,6 +215,11 @@ def make_operator():
             description="Start from the parameter values shown in the panel"),
         "import_result": bpy.props.BoolProperty(
             name="Import", default=True, description="Import the result into the scene"),
+        "import_as": bpy.props.EnumProperty(
+            name="Import as", default="SURFACE",
+            items=(("SURFACE", "Surface", "depth maps as a mesh without bridges over depth jumps"),
+                   ("POINTS", "Points", "depth maps as a coloured point cloud")),
+            description="How a depth-map result is imported"),
     }
     for name, p in shared_params().items():
         ann[name] = properties.param_property(p)

@@ -109,11 +109,6 @@ def test_capture_without_rig(addon):
     assert not os.path.exists("/nonexistent/never")
 
 
-def _have_ssd():
-    return "ssd" in [m.name for m in registry.methods()]
-
-
-@pytest.mark.skipif(not _have_ssd(), reason="core/stereo has not registered 'ssd' yet")
 def test_reconstruct_and_import(captured, tmp_path):
     s = bpy.context.scene.scanlab
     n = len(s.results)
@@ -142,7 +137,26 @@ def test_reconstruct_and_import(captured, tmp_path):
                                          capture_dir=captured) == {"FINISHED"}
 
 
-@pytest.mark.skipif(not _have_ssd(), reason="core/stereo has not registered 'ssd' yet")
+def test_reconstruct_imports_a_depth_map_as_points(captured):
+    s = bpy.context.scene.scanlab
+    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir="NONE",
+                                       import_as="POINTS") == {"FINISHED"}
+    obj = bpy.data.objects[s.results[-1].object_name]
+    assert len(obj.data.polygons) == 0 and len(obj.data.vertices) > 100
+
+
+def test_panel_depth_resolution_is_the_error_model(captured):
+    from scanlab.addon.panels import stereo_depth_resolution
+    from scanlab.core.capture import Capture
+    z, dz = stereo_depth_resolution(rigs.find_rig(bpy.context.scene, "stereo"))
+    cap = Capture.load(captured)
+    left, right = cap.camera("left"), cap.camera("right")
+    b, f = np.linalg.norm(left.center - right.center), left.K[0, 0]
+    assert dz == pytest.approx(z * z / (b * f), rel=1e-6)
+    d = f * b / z  # one pixel less disparity at that depth moves the point back by about dZ
+    assert f * b / (d - 1) - z == pytest.approx(dz, rel=2.0 / d)
+
+
 def test_reconstruct_errors(captured):
     with pytest.raises(RuntimeError, match="no parameter 'nonsense'"):
         bpy.ops.scanlab.reconstruct(method="ssd", params="nonsense=1", result_dir="NONE")
