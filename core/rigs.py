@@ -19,6 +19,14 @@ register_rig("stereo", "two parallel cameras (optional toe-in) looking at the ob
           "camera distance", min=0.0, max=100.0),
     Param("toe_in_deg", float, 0.0, "each camera turned inward by this angle (degrees); "
           "non-zero makes a converging pair that is rectified before matching", min=0.0, max=45.0),
+    # a general relative pose: the right camera displaced and turned away from the ideal pair
+    Param("right_rise", float, 0.0, "the right camera moved up along its own y axis, as a "
+          "fraction of the baseline (a general pose, rectified before matching)",
+          min=-0.5, max=0.5),
+    Param("right_pitch_deg", float, 0.0, "the right camera tilted about its own x axis "
+          "(degrees)", min=-20.0, max=20.0),
+    Param("right_roll_deg", float, 0.0, "the right camera turned about its viewing axis "
+          "(degrees)", min=-20.0, max=20.0),
 ))
 
 #: Material override of the photometric rigs (the same object with different reflectance).

@@ -1,4 +1,6 @@
-"""Stereo rig: two cameras side by side (parallel, or each turned inward by ``toe_in_deg``).
+"""Stereo rig: two cameras side by side (parallel, or each turned inward by ``toe_in_deg``;
+``right_rise``, ``right_pitch_deg`` and ``right_roll_deg`` give the right camera a general
+relative pose).
 
 The pair looks at the target's bounding-box centre from the front (-Y) and :data:`ELEVATION_DEG`
 above; the distance is the smallest at which the object's vertices, scaled by ``margin`` about
@@ -22,16 +24,23 @@ ELEVATION_DEG = 20.0
 NAMES = ("left", "right")
 
 
-def _poses(d, b, toe):
-    """Camera-to-rig matrices (4, 4) of both cameras at distance d with baseline b."""
+def _poses(d, b, toe, settings=None):
+    """Camera-to-rig matrices (4, 4) of both cameras at distance d with baseline b; the right
+    one then displaced and turned by the rig's general-pose settings (``right_*``)."""
     el = math.radians(ELEVATION_DEG)
     back = np.array([0.0, -math.cos(el), math.sin(el)])  # from the centre towards the cameras
     right = np.array([1.0, 0.0, 0.0])
+    s = settings or {}
     out = []
     for side in (-1.0, 1.0):
         eye = d * back + side * b / 2.0 * right
         # toe-in: turn about the camera's own up axis towards the centre line
-        out.append(look_matrix(eye, eye - back) @ Matrix.Rotation(side * toe, 4, "Y"))
+        m = look_matrix(eye, eye - back) @ Matrix.Rotation(side * toe, 4, "Y")
+        if side > 0:
+            m = m @ Matrix.Translation((0.0, s.get("right_rise", 0.0) * b, 0.0)) \
+                @ Matrix.Rotation(math.radians(s.get("right_pitch_deg", 0.0)), 4, "X") \
+                @ Matrix.Rotation(math.radians(s.get("right_roll_deg", 0.0)), 4, "Z")
+        out.append(m)
     return out
 
 
@@ -59,7 +68,7 @@ def layout(corners, settings):
 
     lo, hi = 1e-3 * radius, radius
     for _ in range(60):
-        if _fits(corners, _poses(hi, baseline(hi), toe), tx, ty):
+        if _fits(corners, _poses(hi, baseline(hi), toe, settings), tx, ty):
             break
         lo, hi = hi, hi * 2.0
     else:
@@ -67,7 +76,7 @@ def layout(corners, settings):
                          "or toe-in, or use a shorter focal length")
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if _fits(corners, _poses(mid, baseline(mid), toe), tx, ty):
+        if _fits(corners, _poses(mid, baseline(mid), toe, settings), tx, ty):
             hi = mid
         else:
             lo = mid
@@ -86,7 +95,7 @@ def build(root, target, settings):
     root.empty_display_size = float(size.max()) * 0.25
     toe = math.radians(settings["toe_in_deg"])
     clip_end = max(100.0, 20.0 * d)
-    for i, (name, m) in enumerate(zip(NAMES, _poses(d, b, toe))):
+    for i, (name, m) in enumerate(zip(NAMES, _poses(d, b, toe, settings))):
         new_camera(root, name, i, m, settings["focal_mm"], clip_end=clip_end,
                    clip_start=min(0.1, d / 100.0), display_size=0.15 * d)
     # what "auto" resolved to; capture stores these in rig_params over the settings
