@@ -14,7 +14,7 @@ COMMON = (
     Param("margin", float, 1.15, "framing margin around the object (1 = tight)", min=1.0, max=10.0),
 )
 
-register_rig("stereo", "two parallel cameras (optional toe-in) looking at the object", COMMON + (
+register_rig("stereo", "two cameras looking at the object: parallel, toed-in, or in a general relative pose", COMMON + (
     Param("baseline", float, 0.0, "distance between the cameras (metres); 0 = 1/8 of the "
           "camera distance", min=0.0, max=100.0),
     Param("toe_in_deg", float, 0.0, "each camera turned inward by this angle (degrees); "

@@ -130,3 +130,12 @@ def test_align_and_mesh_commands(tmp_path):
     bad = run("mesh", str(tmp_path / "sphere.ply"), "--set", "colour=1", "--out",
               str(tmp_path / "m2.ply"))
     assert bad.returncode == 2 and "colour" in bad.stderr
+
+
+def test_methods_reference_in_docs_is_current():
+    """docs/methods.md is the --set reference the README points to: regenerate it with
+    `scanlab methods --markdown > docs/methods.md` when a rig or method changes."""
+    import pathlib
+    from scanlab.cli import methods_markdown
+    doc = pathlib.Path(__file__).resolve().parents[2] / "docs" / "methods.md"
+    assert doc.read_text() == methods_markdown()
