@@ -36,36 +36,9 @@ from ._common import as_normals, as_points, compact, vertex_normals
 
 # --- grid kernels ---------------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _splat(grid, g, values):
-    nx, ny, nz = grid.shape
-    for p in range(g.shape[0]):
-        x, y, z = g[p, 0], g[p, 1], g[p, 2]
-        i0 = int(np.floor(x))
-        j0 = int(np.floor(y))
-        k0 = int(np.floor(z))
-        fx = x - i0
-        fy = y - j0
-        fz = z - k0
-        for di in range(2):
-            i = i0 + di
-            if i < 0 or i >= nx:
-                continue
-            wx = fx if di else 1.0 - fx
-            for dj in range(2):
-                j = j0 + dj
-                if j < 0 or j >= ny:
-                    continue
-                wy = fy if dj else 1.0 - fy
-                for dk in range(2):
-                    k = k0 + dk
-                    if k < 0 or k >= nz:
-                        continue
-                    wz = fz if dk else 1.0 - fz
-                    grid[i, j, k] += wx * wy * wz * values[p]
-
-
-@numba.njit(cache=True, nogil=True)
-def _splat_squared(grid, g, values):
+def _splat(grid, g, values, squared=False):
+    """Trilinear splat of ``values`` at grid coordinates ``g``; ``squared`` splats with the
+    squared weights (for the screening term's diagonal)."""
     nx, ny, nz = grid.shape
     for p in range(g.shape[0]):
         x, y, z = g[p, 0], g[p, 1], g[p, 2]
@@ -91,7 +64,7 @@ def _splat_squared(grid, g, values):
                         continue
                     wz = fz if dk else 1.0 - fz
                     b = wx * wy * wz
-                    grid[i, j, k] += b * b * values[p]
+                    grid[i, j, k] += (b * b if squared else b) * values[p]
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -534,7 +507,7 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
     alpha = float(screening)
     rhs += (0.5 * alpha) * s
     D0 = np.zeros((n, n, n), np.float32)
-    _splat_squared(D0, g, w)
+    _splat(D0, g, w, True)
     check_cancelled(cancelled)
 
     def apply_A(x, out):
