@@ -101,6 +101,25 @@ def _depth_resolution(layout, root):
                           f"disparity", icon="DRIVER_DISTANCE")
 
 
+def _grid_memory(layout, context, method, s):
+    """The voxel grid the method would allocate around the rig's target, and whether it fits."""
+    from ..core.memory import limit_bytes
+    from ..core.multiview.grid import grid_estimate
+    root = rigs.find_rig(context.scene)
+    target = root.get("scanlab_target") if root is not None else None
+    if target is None:
+        return
+    res = getattr(s.params, f"{method.name}__resolution", 128)
+    margin = getattr(s.params, f"{method.name}__margin", 0.05)
+    lo, hi = rigs.target_bounds(target)
+    dims, vs, need = grid_estimate(lo, hi, method.name, res, margin)
+    fits = need <= limit_bytes()
+    layout.label(text=f"Grid {dims[0]}x{dims[1]}x{dims[2]}, {vs * 1000:.1f} mm voxels, "
+                      f"{need / 1024 ** 2:.0f} MB", icon="CHECKMARK" if fits else "ERROR")
+    if not fits:
+        layout.label(text="Over the memory limit: lower the resolution")
+
+
 class SCANLAB_PT_capture(_Panel, bpy.types.Panel):
     bl_label = "Capture"
     bl_parent_id = "SCANLAB_PT_main"
@@ -132,6 +151,8 @@ class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):
             key = f"{method.name}__{p.name}"
             if hasattr(s.params, key):
                 col.prop(s.params, key)
+        if method.result == "voxels":
+            _grid_memory(layout, context, method, s)
         layout.prop(s, "result_dir", text="")
         if method.result == "depth":
             layout.prop(s, "import_as", expand=True)

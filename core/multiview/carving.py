@@ -192,13 +192,14 @@ def space_carving(capture, params, progress=None, cancelled=None):
     from ..errors import InputError
     from ..progress import subrange
     from ..results import VoxelGrid
-    from .grid import capture_grid
+    from .grid import BYTES_PER_VOXEL, capture_grid
     from .silhouette import carve_silhouettes
     from .views import load_views
     from .visibility import colored_grid
 
     name = "space_carving"
-    origin, vs, dims = capture_grid(capture, params["resolution"], params["margin"], 14, name)
+    origin, vs, dims = capture_grid(capture, params["resolution"], params["margin"],
+                                    BYTES_PER_VOXEL[name], name)
     views = load_views(capture, params["silhouette"], params["background_threshold"],
                        need_images=True, method=name)
     occ = carve_silhouettes(views, origin, vs, dims, conservative=True,

@@ -247,14 +247,14 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
         ``layers``, ``candidates`` (voxels inside all silhouettes), ``mesh`` when asked.
     """
     from ..results import VoxelGrid
-    from .grid import capture_grid
+    from .grid import BYTES_PER_VOXEL, capture_grid
     from .silhouette import carve_silhouettes
     from .views import load_views
 
     name = "voxel_coloring"
     use_sil = bool(params["use_silhouettes"])
     origin, vs, dims = capture_grid(capture, params["resolution"], params["margin"],
-                                    67, name)
+                                    BYTES_PER_VOXEL[name], name)
     views = load_views(capture, params["silhouette"], params["background_threshold"],
                        need_images=True, method=name)
     candidates = None

@@ -81,6 +81,25 @@ def capture_grid(capture, resolution, margin, bytes_per_voxel, method="method"):
     return origin, vs, dims
 
 
+#: What each method allocates per voxel (bytes): occupancy, colours and work arrays.
+BYTES_PER_VOXEL = {"visual_hull": 14, "voxel_coloring": 67, "space_carving": 14}
+
+
+def grid_estimate(lo, hi, method, resolution, margin=0.05):
+    """Grid size and memory a method would need over bounds ``lo``, ``hi`` (for the panel).
+
+    Returns
+    -------
+    dims : (3,) int
+    voxel_size : float
+        Metres.
+    bytes : int
+        Estimated allocation (``BYTES_PER_VOXEL`` of the method times the voxel count).
+    """
+    _, vs, dims = grid_from_bounds(lo, hi, resolution, margin)
+    return dims, vs, int(np.prod(dims)) * BYTES_PER_VOXEL.get(method, 14)
+
+
 def check_grid(dims, bytes_per_voxel, resolution, method="method"):
     """Refuse a grid whose arrays would exceed the memory limit (size and how to reduce it)."""
     lower = max(8, int(resolution * 0.75))

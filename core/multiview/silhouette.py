@@ -202,14 +202,14 @@ def visual_hull(capture, params, progress=None, cancelled=None):
     from ..errors import InputError
     from ..progress import subrange
     from ..results import VoxelGrid
-    from .grid import capture_grid
+    from .grid import BYTES_PER_VOXEL, capture_grid
     from .views import load_views
     from .visibility import colored_grid
 
     name = "visual_hull"
     colors = bool(params.get("colors", True))
     origin, vs, dims = capture_grid(capture, params["resolution"], params["margin"],
-                                    2 + (12 if colors else 0), name)
+                                    BYTES_PER_VOXEL[name] if colors else 2, name)
     views = load_views(capture, params["silhouette"], params["background_threshold"],
                        need_images=colors, method=name)
     occ = carve_silhouettes(views, origin, vs, dims, params["conservative"], params["dilate"],

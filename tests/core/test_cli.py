@@ -60,8 +60,7 @@ def test_user_errors_are_one_line(tmp_path, args, needle):
 def test_method_not_fitting_rig_lists_fitting_ones(tmp_path):
     from scanlab.core import registry
     others = [m for m in registry.methods() if "stereo" not in m.rigs]
-    if not others:
-        pytest.skip("only stereo methods are registered")
+    assert others, "every family but stereo is missing from the registry"
     out = run("scan", "demo", "--rig", "stereo", "--method", others[0].name, "--out", "OUT",
               cwd=tmp_path)
     assert out.returncode == 2

@@ -199,3 +199,19 @@ def test_background_silhouettes_match_masks(sphere):
     a = load_views(cap, "mask", need_images=False)
     b = load_views(cap, "background", background_threshold=0.02, need_images=False)
     assert np.mean(a.masks != b.masks) < 0.001
+
+
+def test_panel_grid_estimate_is_what_the_method_refuses(sphere, monkeypatch):
+    """The panel's memory figure (grid_estimate) is the allocation the method checks."""
+    from scanlab.core.errors import MemoryLimitError
+    from scanlab.core.multiview.grid import grid_estimate
+    _, cap = sphere
+    lo, hi = cap.bounds
+    for name in ("visual_hull", "space_carving"):
+        dims, _, need = grid_estimate(lo, hi, name, 96)
+        monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", str((need - 1) / 1024 ** 2))
+        with pytest.raises(MemoryLimitError, match=f"{need / 1024 ** 2:.0f} MB"):
+            _run(name, cap, resolution=96)
+        monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", str((need + 1) / 1024 ** 2))
+        grid = _run(name, cap, resolution=96)
+        assert tuple(grid.occupancy.shape) == tuple(dims)
