@@ -262,6 +262,19 @@ def _init_labels(U, labels):
     return np.ascontiguousarray(np.argmin(U, axis=2).astype(np.int32))
 
 
+def _prepare_moves(unary, right_w, down_w, lam, smoothness, trunc, labels, table):
+    """Checked inputs of expansion and swap: unary, weights, label-cost table, start labels,
+    lam, and the unary with labels first (contiguous per label, as the moves read it)."""
+    U, wr, wd = _check_energy(unary, right_w, down_w)
+    L = U.shape[2]
+    V = label_costs(L, smoothness, trunc) if table is None else _check_table(table, L)
+    f = _init_labels(U, _check_labels(labels, U.shape))
+    lam = float(lam)
+    if lam < 0:
+        raise InputError(f"lam must be non-negative, got {lam}")
+    return U, wr, wd, V, f, lam, np.ascontiguousarray(U.transpose(2, 0, 1))
+
+
 def alpha_expansion(unary, right_w=None, down_w=None, lam=1.0, smoothness="truncated_linear",
                     trunc=2.0, cycles=3, labels=None, table=None, progress=None, cancelled=None):
     """Minimise the grid energy by alpha-expansion moves.
@@ -293,14 +306,9 @@ def alpha_expansion(unary, right_w=None, down_w=None, lam=1.0, smoothness="trunc
         The energy of the initial labelling, then after every move (one entry per label and
         cycle); non-increasing.
     """
-    U, wr, wd = _check_energy(unary, right_w, down_w)
+    U, wr, wd, V, f, lam, Ut = _prepare_moves(unary, right_w, down_w, lam, smoothness, trunc,
+                                              labels, table)
     H, W, L = U.shape
-    V = label_costs(L, smoothness, trunc) if table is None else _check_table(table, L)
-    f = _init_labels(U, _check_labels(labels, U.shape))
-    lam = float(lam)
-    if lam < 0:
-        raise InputError(f"lam must be non-negative, got {lam}")
-    Ut = np.ascontiguousarray(U.transpose(2, 0, 1))
     first, head, sister, direction = grid_topology(H, W)
     rcap = np.empty(head.shape[0], np.float32)
     tr = np.empty(H * W, np.float32)
@@ -444,14 +452,9 @@ def alpha_beta_swap(unary, right_w=None, down_w=None, lam=1.0, smoothness="trunc
         The initial energy, then the energy after every pair (alpha, beta) with at least one
         pixel; non-increasing.
     """
-    U, wr, wd = _check_energy(unary, right_w, down_w)
+    U, wr, wd, V, f, lam, Ut = _prepare_moves(unary, right_w, down_w, lam, smoothness, trunc,
+                                              labels, table)
     H, W, L = U.shape
-    V = label_costs(L, smoothness, trunc) if table is None else _check_table(table, L)
-    f = _init_labels(U, _check_labels(labels, U.shape))
-    lam = float(lam)
-    if lam < 0:
-        raise InputError(f"lam must be non-negative, got {lam}")
-    Ut = np.ascontiguousarray(U.transpose(2, 0, 1))
     nodes = np.empty(H * W, np.int64)
     index = np.empty(H * W, np.int64)
     new = np.empty_like(f)
