@@ -2,7 +2,7 @@
 
 import bpy
 
-from . import capture, reconstruct, results, rig
+from . import capture, common, reconstruct, results, rig
 
 _classes = []
 
@@ -17,3 +17,4 @@ def unregister():
     for cls in reversed(_classes):
         bpy.utils.unregister_class(cls)
     _classes.clear()
+    common.release_long_job()

@@ -11,7 +11,8 @@ import bpy
 
 from ..addon import capture as cap_mod, preferences, rigs
 from ..core.errors import CancelledError, ScanLabError
-from .common import abspath, report_error, status
+from .common import (abspath, claim_long_job, refused_while_busy, release_long_job,
+                     report_error, status)
 
 
 class SCANLAB_OT_capture(bpy.types.Operator):
@@ -50,6 +51,8 @@ class SCANLAB_OT_capture(bpy.types.Operator):
         self.report({"INFO"}, f"capture written to {folder}")
 
     def execute(self, context):
+        if refused_while_busy(self):
+            return {"CANCELLED"}
         try:
             root, folder, overwrite = self._prepare(context)
             with preferences.applied(context):
@@ -65,7 +68,13 @@ class SCANLAB_OT_capture(bpy.types.Operator):
         try:
             root, folder, overwrite = self._prepare(context)
             self._steps = cap_mod.capture_steps(root, folder, overwrite=overwrite)
-            next(self._steps)  # checks (existing folder, rig) happen now, before any render
+            if not claim_long_job(self, "a capture"):
+                return {"CANCELLED"}
+            try:
+                next(self._steps)  # checks (existing folder, rig) happen now, before any render
+            except BaseException:
+                release_long_job()
+                raise
         except ScanLabError as err:
             return report_error(self, err)
         wm = context.window_manager
@@ -81,6 +90,13 @@ class SCANLAB_OT_capture(bpy.types.Operator):
             self._timer = None
         wm.progress_end()
         status(context, None)
+        release_long_job()
+
+    def cancel(self, context):
+        """Blender ends the modal run (file load, window closed): stop as Esc would."""
+        if self._steps is not None:
+            self._steps.close()
+        self._finish(context)
 
     def modal(self, context, event):
         if event.type == "ESC":

@@ -40,3 +40,42 @@ def status(context, text):
             ws.status_text_set(text)
         except (AttributeError, RuntimeError, TypeError):
             pass
+
+
+# --- one long job at a time -------------------------------------------------------------------
+# A modal capture and a modal reconstruction would both drive the scene and the status bar;
+# interleaving them corrupts the capture (frames rendered with the other job's changes).
+_long_job = {"name": None}
+
+
+def running_job():
+    """The name of the long operator now running (modal capture or reconstruction), or None."""
+    return _long_job["name"]
+
+
+def claim_long_job(op, name):
+    """Mark ``name`` as the running long job; if another one runs, report it on ``op``.
+
+    Returns
+    -------
+    bool
+        True when ``op`` may go on; False when it must return {'CANCELLED'} (already reported).
+    """
+    if refused_while_busy(op):
+        return False
+    _long_job["name"] = name
+    return True
+
+
+def refused_while_busy(op):
+    """Report on ``op`` and return True when a long job runs (``op`` must then cancel)."""
+    if _long_job["name"] is None:
+        return False
+    op.report({"ERROR"}, f"ScanLab is busy with {_long_job['name']}; wait for it to finish "
+                         "or press Esc to cancel it, then try again")
+    return True
+
+
+def release_long_job():
+    """End the running long job (every exit path of a modal operator calls this)."""
+    _long_job["name"] = None

@@ -21,7 +21,8 @@ from ..addon import importers, preferences, properties
 from ..core import registry
 from ..core.capture import Capture
 from ..core.errors import CancelledError, ScanLabError
-from .common import abspath, parse_assignments, report_error, status
+from .common import (abspath, claim_long_job, parse_assignments, refused_while_busy,
+                     release_long_job, report_error, status)
 
 _FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result",
           "import_as")
@@ -120,6 +121,8 @@ class _Base:
         return {"FINISHED"}
 
     def execute(self, context):
+        if refused_while_busy(self):
+            return {"CANCELLED"}
         try:
             method, capture, params, _folder = self._setup(context)
             t0 = time.perf_counter()
@@ -138,6 +141,8 @@ class _Base:
             method, capture, params, _folder = self._setup(context)
         except ScanLabError as err:
             return report_error(self, err)
+        if not claim_long_job(self, f"a {method.name} reconstruction"):
+            return {"CANCELLED"}
         self._job = {"method": method, "capture": capture, "params": params,
                      "fraction": 0.0, "message": "starting", "result": None, "error": None,
                      "t0": time.perf_counter()}
@@ -167,6 +172,13 @@ class _Base:
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         status(context, None)
+        release_long_job()
+
+    def cancel(self, context):
+        """Blender ends the modal run (file load, window closed): stop as Esc would."""
+        self._cancel.set()
+        self._thread.join()
+        self._end(context)
 
     def modal(self, context, event):
         job = self._job

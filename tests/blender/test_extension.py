@@ -2,6 +2,7 @@
 enables as bl_ext.<repo>.scanlab, and registers / unregisters twice with nothing left over."""
 
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -91,3 +92,39 @@ def test_install_enable_register_twice(package, repo):
             sys.modules["scanlab"].__file__ != mod.__file__
         addon_utils.disable(module, default_set=True)
         assert _names() == ([], [], False)
+
+
+# Run in a fresh process: Blender with the zip installed and enabled as an extension, then the
+# README's operator script as `blender --background --python scan_it_ops.py -- OUT` runs it.
+_RUN_AS_EXTENSION = r'''
+import runpy, sys
+import bpy
+import addon_utils
+zip_path, directory, script, out = sys.argv[1:5]
+bpy.context.preferences.use_preferences_save = False
+bpy.ops.preferences.extension_repo_add(name="scanlab_script", type="LOCAL",
+                                       use_custom_directory=True, custom_directory=directory)
+repo = next(r.module for r in bpy.context.preferences.extensions.repos
+            if r.directory == directory)
+bpy.ops.extensions.package_install_files(filepath=zip_path, repo=repo, enable_on_install=False)
+addon_utils.enable(f"bl_ext.{repo}.scanlab", default_set=True, handle_error=None)
+sys.argv = ["blender", "--background", "--python", script, "--", out]
+runpy.run_path(script, run_name="__main__")
+assert "scanlab" not in sys.modules, "the script used the development package"
+print("ran as", f"bl_ext.{repo}.scanlab")
+'''
+
+
+def test_readme_operator_script_in_the_installed_extension(package, tmp_path):
+    from .test_readme_script import check_ops_script_output, readme_script, small
+    script = tmp_path / "scan_it_ops.py"
+    script.write_text(small(readme_script("scan_it_ops.py")))
+    runner = tmp_path / "run_as_extension.py"
+    runner.write_text(_RUN_AS_EXTENSION)
+    (tmp_path / "repo").mkdir()
+    res = subprocess.run([sys.executable, str(runner), package, str(tmp_path / "repo"),
+                          str(script), str(tmp_path / "out")], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-1500:] + res.stderr[-2000:]
+    assert re.search(r"^ran as bl_ext\.\w+\.scanlab$", res.stdout, re.M), res.stdout[-500:]
+    check_ops_script_output(tmp_path / "out", res.stdout)

@@ -98,6 +98,23 @@ def test_capture(captured):
                                    overwrite=True) == {"FINISHED"}
 
 
+def test_second_long_job_is_refused(captured):
+    """While a modal capture or reconstruction runs, another one is refused with a message and
+    touches nothing (the running job is simulated: the background Blender has no event loop)."""
+    from scanlab.operators import common
+    before = os.path.getmtime(os.path.join(captured, "capture.json"))
+    assert common.claim_long_job(None, "a capture")
+    try:
+        with pytest.raises(RuntimeError, match="busy with a capture"):
+            bpy.ops.scanlab.capture(directory=captured, overwrite=True)
+        with pytest.raises(RuntimeError, match="busy with a capture"):
+            bpy.ops.scanlab.reconstruct(method="ssd", result_dir="NONE", import_result=False)
+    finally:
+        common.release_long_job()
+    assert os.path.getmtime(os.path.join(captured, "capture.json")) == before
+    assert common.running_job() is None
+
+
 def test_capture_without_rig(addon):
     scene = bpy.data.scenes.new("bare")
     try:
@@ -261,8 +278,7 @@ def test_rig_presets(addon):
         path = os.path.join(panels.PRESETS_DIR, name)
         with open(path) as f:
             kind = f.read().split('kind="', 1)[1].split('"', 1)[0]
-        if kind not in kinds:
-            continue  # that rig's builder is not written yet
+        assert kind in kinds, f"preset {name} uses rig {kind!r}, which has no builder"
         reset_scene()
         obj = assets.build_asset("sphere")
         bpy.context.view_layer.objects.active = obj
@@ -270,4 +286,4 @@ def test_rig_presets(addon):
                                              menu_idname="SCANLAB_MT_rig_presets") == {"FINISHED"}
         assert rigs.find_rig(bpy.context.scene, kind) is not None, name
         ran += 1
-    assert ran >= 1
+    assert ran == len(presets)
