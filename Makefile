@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export NUMBA_CACHE_DIR := $(CURDIR)/.cache/numba
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup demo test test-core test-blender bench extension clean
+.PHONY: setup demo test test-core test-blender bench extension extension-wheels clean
 
 setup: $(STAMP)
 
@@ -40,5 +40,11 @@ extension: setup
 	mkdir -p dist
 	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py build --source-dir . --output-dir dist
 
+# the zip with the wheels of numba, OpenCV, scikit-image, xatlas and scipy for one platform
+# (PLATFORM=linux-x64|windows-x64|macos-arm64), for a Blender whose Python lacks them
+PLATFORM ?= linux-x64
+extension-wheels: setup
+	$(PY) tools/extension_wheels.py --platform $(PLATFORM) --out dist --blender-ext $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+
 clean:
-	rm -rf out dist .cache .pytest_cache
+	rm -rf out dist build .cache .pytest_cache
