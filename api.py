@@ -170,12 +170,14 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
 
 
 def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=False,
-                progress=None, cancelled=None):
+                progress=None, cancelled=None, fuse=None, texture=False, texture_size=1024,
+                fuse_params=None):
     """Run a method on a capture folder and write its outputs.
 
     Writes ``result.ply`` (the object's surface, world coordinates), method-specific files
     (``disparity.pfm`` and ``depth.pfm`` for image-based methods, ``voxels.npz``,
-    ``normals.exr`` ...) and ``metrics.json``.
+    ``normals.exr`` ...) and ``metrics.json``; with ``fuse`` / ``texture`` (as for
+    :func:`scan`, one view) also ``mesh.ply`` and the texture files.
 
     Returns
     -------
@@ -189,8 +191,17 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     m = registry.get(method)
     m.check_rig(cap.rig)
     values = m.resolve(params)
+    from .fused_scan import fuse_and_save, resolve_options
+    options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
     with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
-        summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
+        if options is None:
+            summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
+        else:
+            from .core.progress import subrange
+            summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.0, 0.6),
+                                    cancelled)
+            fuse_and_save(tmp, summary, [(cap, summary)], options,
+                          subrange(progress, 0.6, 1.0), cancelled)
     summary["out"] = os.path.abspath(out)
     return summary
 
@@ -317,6 +328,8 @@ def evaluate_result(result, cap):
         pts = result.surface_points().points
     elif result.kind in ("points", "mesh"):
         pts = result.points
+        if "stats" in getattr(result, "extras", {}):  # counts and speed (pmvs: patches/s)
+            out["stats"] = result.extras["stats"]
     elif result.kind == "cameras":
         pts = result.points.points
         # the similarity that maps the reconstruction onto the world, and pose errors
@@ -344,7 +357,8 @@ def evaluate_result(result, cap):
 
 def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=None,
          resolution=None, samples=None, overwrite=False, progress=None, cancelled=None,
-         save_blend=True):
+         save_blend=True, fuse=None, texture=False, views=None, texture_size=1024,
+         fuse_params=None):
     """Capture an object and reconstruct it: the ``scanlab scan`` command (needs ``bpy``).
 
     Parameters
@@ -358,14 +372,31 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         methods), ``metrics.json`` and ``scene.blend``.
     overrides : dict, optional
         ``--set NAME=VALUE`` pairs: method parameters or rig settings.
+    fuse : {"tsdf", "poisson"}, optional
+        Turn the rig through ``views`` positions about the object, scan at each and fuse the
+        results into ``mesh.ply`` (layout and defaults in :mod:`scanlab.fused_scan`).
+    texture : bool
+        Unwrap the (fused) mesh and bake ``mesh_texture.png`` (+ ``mesh.obj`` / ``mesh.mtl``)
+        from the captured images.
+    views : int, optional
+        Rig positions (default 3 with ``fuse`` on a one-sided rig, else 1).
+    texture_size : int
+        Texture edge in texels.
+    fuse_params : dict, optional
+        ``resolution``, ``voxel_size``, ``truncation`` (tsdf); ``depth``, ``screening``,
+        ``trim`` (poisson).
 
     Returns
     -------
     dict
-        As :func:`reconstruct`, plus ``capture`` (the capture folder) and ``blend``.
+        As :func:`reconstruct`, plus ``capture`` (the capture folder) and ``blend``; with
+        ``fuse`` / ``texture`` also ``fused`` (``mesh``, ``texture``) and
+        ``metrics["fused"]``.
     """
     if out is None:
         raise InputError("scan: give an output folder (out=...)")
+    from .fused_scan import capture_more_views, fuse_and_save, resolve_options
+    options = resolve_options(rig, fuse, texture, views, texture_size, fuse_params)
     from .core.progress import subrange
     m = registry.get(method)
     registry.rig(rig)
@@ -382,12 +413,23 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         t0 = time.perf_counter()
         _, root = _build_scene(obj, rig, object_name, settings)
         cap_dir = os.path.join(tmp, "capture")
-        capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.6), cancelled=cancelled)
+        head = 0.95 if options is None else 0.8 / options["views"]  # share of view 0
+        capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.6 * head),
+                    cancelled=cancelled)
         t_capture = time.perf_counter() - t0
         cap = Capture.load(cap_dir)
-        summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.6, 0.95), cancelled,
-                                {"capture_s": round(t_capture, 3)})
+        summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.6 * head, head),
+                                cancelled, {"capture_s": round(t_capture, 3)})
         import_result(summary["result"], f"{method} scan", capture=cap)
+        if options is not None:
+            views = [(cap, summary)] + capture_more_views(
+                root, tmp, m, values, options, subrange(progress, head, 0.8), cancelled)
+            fuse_and_save(tmp, summary, views, options, subrange(progress, 0.8, 0.95),
+                          cancelled)
+            label = f"{method} {options['fuse']} fused" if options["fuse"] else \
+                f"{method} textured"
+            import_result(summary["fused"]["mesh"], label, texture=summary["fused"]["texture"],
+                          metadata={"scanlab_views": options["views"]})
         if save_blend:
             _save_blend(os.path.join(tmp, "scene.blend"))
             summary["files"].append("scene.blend")
@@ -399,7 +441,9 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
 
 def _save_blend(path):
     import bpy
-    bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False, copy=True)
+    from .addon.capture import blender_log_hidden
+    with blender_log_hidden():
+        bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False, copy=True)
     for extra in (path + "1",):
         if os.path.exists(extra):
             os.remove(extra)

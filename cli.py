@@ -99,12 +99,29 @@ def _parser():
         s.add_argument("--samples", type=int, help="Cycles samples per pixel")
         s.add_argument("--force", action="store_true", help="replace an existing output folder")
 
+    def fuse_args(s, views):
+        s.add_argument("--fuse", choices=("tsdf", "poisson"), help="merge the views into one "
+                       "mesh (DIR/mesh.ply): volumetric fusion or screened Poisson")
+        if views:
+            s.add_argument("--views", type=int, metavar="N", help="rig positions turned about "
+                           "the object, each scanned and fused (default 3 with --fuse on a "
+                           "one-sided rig, 1 on turntable / ring / orbit)")
+        s.add_argument("--texture", action="store_true", help="UV atlas (xatlas) and a "
+                       "texture baked from the captured images: DIR/mesh_texture.png, "
+                       "mesh.obj, mesh.mtl")
+        s.add_argument("--texture-size", type=int, default=1024, metavar="T",
+                       help="texture edge in texels (default 1024)")
+        s.add_argument("--fuse-set", action="append", metavar="NAME=VALUE",
+                       help="tsdf: resolution (128), voxel_size, truncation; poisson: depth "
+                            "(7), screening, trim")
+
     s = sub.add_parser("scan", help="capture an object with a rig and reconstruct it")
     object_args(s)
     s.add_argument("--method", required=True)
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="a method parameter or rig setting (repeatable)")
     s.add_argument("--out", required=True, metavar="DIR")
+    fuse_args(s, views=True)
 
     s = sub.add_parser("capture", help="render a capture folder of an object")
     object_args(s)
@@ -117,6 +134,7 @@ def _parser():
     s.add_argument("--set", action="append", metavar="NAME=VALUE")
     s.add_argument("--out", required=True, metavar="DIR")
     s.add_argument("--force", action="store_true")
+    fuse_args(s, views=False)
 
     s = sub.add_parser("stereo", help="disparity of a rectified image pair, as a PFM")
     s.add_argument("left", metavar="LEFT")
@@ -174,6 +192,19 @@ def _parser():
     s.add_argument("--out", default="out/demo", metavar="DIR")
     s.add_argument("--force", action="store_true", help="replace an existing demo folder")
     s.add_argument("--quick", action="store_true", help="fewer methods, smaller renders")
+
+    s = sub.add_parser("batch", help="run a plan of objects x rigs x methods on Dask; writes "
+                       "DIR/<object>/<rig>/<method>/, DIR/summary.csv and DIR/summary.html")
+    s.add_argument("plan", metavar="PLAN.toml", help="[[objects]] path or name, [[rigs]] kind "
+                   "and settings, [[methods]] name and grid (see scanlab/batch.py)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder (on a cluster: "
+                   "a folder every worker sees at the same path)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler "
+                   "(tcp://host:8786); default: a LocalCluster on this machine")
+    s.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes "
+                   "(default: one per core; 0: no Dask, one task after another)")
+    s.add_argument("--force", action="store_true", help="replace outputs that exist from other "
+                   "inputs (up-to-date outputs are skipped anyway)")
     return p
 
 
@@ -234,7 +265,7 @@ def _cmd_scan(args, progress):
     summary = api.scan(args.object, rig=args.rig, method=args.method, out=args.out,
                        object_name=args.object_name, overrides=_parse_set(args.set),
                        resolution=args.resolution, samples=args.samples, overwrite=args.force,
-                       progress=progress)
+                       progress=progress, **_fuse_options(args))
     _print_summary(summary)
     return 0
 
@@ -252,9 +283,17 @@ def _cmd_reconstruct(args, progress):
     from . import api
     summary = api.reconstruct(args.capture, method=args.method, out=args.out,
                               params=_parse_set(args.set), overwrite=args.force,
-                              progress=progress)
+                              progress=progress, **_fuse_options(args))
     _print_summary(summary)
     return 0
+
+
+def _fuse_options(args):
+    opts = {"fuse": args.fuse, "texture": args.texture, "texture_size": args.texture_size,
+            "fuse_params": _parse_set(args.fuse_set)}
+    if getattr(args, "views", None) is not None:
+        opts["views"] = args.views
+    return opts
 
 
 def _print_summary(summary):
@@ -266,6 +305,21 @@ def _print_summary(summary):
               f"{surf['accuracy_rel'] * 100:.2f} % of the diagonal; completeness at 1 %: "
               f"{surf['completeness'] * 100:.1f} %")
     print("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in m["timings"].items()))
+    fused = m.get("fused")
+    if fused:
+        what = f"{fused['method']} fusion of {fused['views']} view(s)" if fused["method"] \
+            else "mesh"
+        print(f"  {what}: {fused['vertices']} vertices, {fused['faces']} faces, "
+              f"{'watertight' if fused['watertight'] else str(fused['holes']) + ' hole(s)'}")
+        fs = fused.get("surface")
+        if fs:
+            print(f"    accuracy {fs['accuracy_rel'] * 100:.2f} % of the diagonal, completeness "
+                  f"at 1 %: {fs['completeness'] * 100:.1f} %")
+        tx = fused.get("texture")
+        if tx:
+            psnr = tx.get("psnr_db_mean")
+            print(f"    texture {tx['size']}x{tx['size']}, {tx['coverage'] * 100:.1f} % of texels "
+                  f"seen" + (f", re-rendered PSNR {psnr:.1f} dB" if psnr is not None else ""))
 
 
 def _cmd_stereo(args, progress):
@@ -384,6 +438,20 @@ def _cmd_demo(args, progress):
     return 0
 
 
+def _cmd_batch(args, progress):
+    from .batch import run_plan
+    rows = run_plan(args.plan, args.out, scheduler=args.scheduler, workers=args.workers,
+                    force=args.force, progress=progress)
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "cached", "failed")}
+    print(f"batch: {len(rows)} runs: {counts['done']} done, {counts['cached']} up to date, "
+          f"{counts['failed']} failed; {os.path.join(args.out, 'summary.csv')}, "
+          f"{os.path.join(args.out, 'summary.html')}")
+    for r in rows:
+        if r["status"] == "failed":
+            print(f"  failed {r['object']}/{r['rig']}/{r['run']}: {r['error']}")
+    return 1 if counts["failed"] else 0
+
+
 def main(argv=None):
     """Entry point of the ``scanlab`` command; returns the exit code."""
     from .core.errors import ScanLabError
@@ -392,10 +460,12 @@ def main(argv=None):
     except UsageError as err:
         print(f"scanlab: error: {err}", file=sys.stderr)
         return EXIT_USER_ERROR
+    # Blender's per-render log lines would break the progress bar (addon/capture.py)
+    os.environ.setdefault("SCANLAB_RENDER_LOG", "0")
     progress = Progress(label=f"{args.command}: ")
     handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
                "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
-               "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo,
+               "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo, "batch": _cmd_batch,
                "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture}[args.command]
     try:
         return handler(args, progress)

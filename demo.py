@@ -106,6 +106,24 @@ def _result_picture(result, cap):
     return splat(result.points, ref, getattr(result, "colors", None))
 
 
+def _normal_figures(folder, kind, name, result, cap):
+    """A normal-map result's angular error against the ground truth (degrees, 0-10 on the
+    turbo scale) and its albedo, when it has them."""
+    from .core.photometric import angular_error
+    out = []
+    ref = cap.camera()
+    if cap.has_ground_truth(ref.name, "normals"):
+        mask = cap.gt(ref.name, "mask") if cap.has_ground_truth(ref.name, "mask") else None
+        err = angular_error(result.normals, cap.gt(ref.name, "normals"), mask)
+        out.append((f"{name}: normal error, 0 (blue) to 10 deg (red), mean "
+                    f"{np.nanmean(err):.2f} deg",
+                    save_figure(folder, f"{kind}_{name}_error", colorize(err, 0.0, 10.0))))
+    if result.albedo is not None:
+        out.append((f"{name}: albedo", save_figure(
+            folder, f"{kind}_{name}_albedo", np.nan_to_num(result.albedo), linear=True)))
+    return out
+
+
 def _rig_section(folder, progress, quick, kind, asset, settings, title, text, methods=None):
     """Capture ``asset`` with a rig of ``kind`` and run every method that fits it."""
     from . import api
@@ -137,6 +155,8 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
             continue
         res, met = summary["result"], summary["metrics"]
         figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
+        if res.kind == "normals":
+            figures += _normal_figures(folder, kind, name, res, cap)
         surf = met.get("surface", {})
         row = {"method": name, "result": res.kind,
                "accuracy (% diag)": 100 * surf.get("accuracy_rel", float("nan")),
@@ -159,15 +179,90 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
     return {"title": title, "text": text, "figures": figures, "table": rows}
 
 
-#: (rig kind, asset, rig settings, title, text) of the sections after stereo; a section runs
-#: when its rig has a Blender builder and methods.
+def _turned_camera(cam, center, angle_deg):
+    """``cam`` turned by ``angle_deg`` about the vertical axis through ``center`` (a view the
+    capture did not have)."""
+    from .core.camera import Camera
+    a = np.radians(angle_deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    c = np.asarray(center, np.float64)
+    # x_cam = R (Rz^T (X - c) + c) + t
+    return Camera(f"{cam.name}_turned", cam.width, cam.height, cam.K, cam.R @ Rz.T,
+                  cam.t + cam.R @ (c - Rz.T @ c))
+
+
+def _surface_section(folder, progress, quick):
+    """``scan --fuse poisson --texture``: a time-of-flight camera turned through four
+    positions around the demo object, fused into one watertight mesh and textured."""
+    from . import api
+    from .core.surface import render_textured
+    t0 = time.perf_counter()
+    out = os.path.join(folder, "surface")
+    summary = api.scan(DEMO_ASSET, rig="tof", method="tof", out=out, resolution=(160, 120),
+                       samples=4, fuse="poisson", views=4, texture=True, texture_size=512,
+                       fuse_params={"depth": 6}, save_blend=False, progress=progress)
+    seconds = time.perf_counter() - t0
+    fused = summary["metrics"]["fused"]
+    mesh, tex = summary["fused"]["mesh"], summary["fused"]["texture"]
+    cap = Capture.load(os.path.join(out, "capture"))
+    cam = cap.camera()
+    from .core.surface import colour_views
+    original = colour_views(cap)[1][0]
+    seen, _ = render_textured(mesh, tex, cam)
+    centre = 0.5 * (cap.bounds[0] + cap.bounds[1])
+    novel, _ = render_textured(mesh, tex, _turned_camera(cam, centre, 45.0))
+    # one display gain for the three pictures (the time-of-flight emitter lights dimly)
+    mask = cap.gt(cam.name, "mask") if cap.has_ground_truth(cam.name, "mask") else \
+        np.ones(original.shape[:2], bool)
+    gain = 0.8 / max(float(np.percentile(original[mask], 99)), 1e-6)
+    figures = [("original: the first view's image", save_figure(
+                    folder, "surface_original", gain * original, linear=True)),
+               ("fused, textured model from the same camera", save_figure(
+                   folder, "surface_textured", gain * seen, linear=True)),
+               ("the model from a camera between the views (45 degrees)", save_figure(
+                   folder, "surface_textured_novel", gain * novel, linear=True))]
+    surf = fused.get("surface", {})
+    row = {"fusion": f"poisson of {fused['views']} tof views", "vertices": fused["vertices"],
+           "watertight": fused["watertight"],
+           "accuracy (% diag)": 100 * surf.get("accuracy_rel", float("nan")),
+           "completeness at 1 % (%)": 100 * surf.get("completeness", float("nan")),
+           "texture PSNR, sRGB (dB)": fused["texture"]["psnr_db_mean"],
+           "texture PSNR, linear / peak (dB)": fused["texture"]["psnr_linear_peak_db_mean"],
+           "time (s)": round(seconds, 1)}
+    text = ("scan --fuse poisson --texture: the time-of-flight rig turned through 4 positions "
+            "about the demo object, the depth maps fused by screened Poisson (depth 6) into one "
+            "watertight mesh, unwrapped by xatlas and textured from the 4 captured images "
+            "(z-buffer visibility, view-angle weights). PSNR: the textured mesh re-rendered "
+            "from each capture camera against its image, over the object, on sRGB values (and "
+            "on linear values with the brightest object pixel as the peak). Pictures "
+            "brightened by one common gain.")
+    return {"title": "Surfaces: fused, textured model", "text": text, "figures": figures,
+            "table": [row]}
+
+
+#: (rig kind, asset, rig settings, title, text[, method names]) of the sections after stereo;
+#: a section runs when its rig has a Blender builder and methods (only the named ones, if
+#: given and registered).
 RIG_SECTIONS = [
     ("turntable", "cup", {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
      "Volumetric multi-view: turntable", "A textured cup on a turntable; voxel methods."),
+    ("ring", "suzanne", {"views": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
+     "Multi-view stereo: patch-based MVS", "24 cameras on a ring at 30 degrees around a "
+     "textured Suzanne; Furukawa-Ponce patches (oriented points, imported as discs).",
+     ("pmvs",)),
+    ("stereo_array", DEMO_ASSET, {"cameras": 5, "resolution_x": 200, "resolution_y": 150,
+                                  "samples": 8},
+     "Multi-view stereo: multi-baseline", "Five parallel cameras on a line with equal "
+     "baselines; Okutomi-Kanade SSD summed over the baselines in inverse depth, depth of the "
+     "leftmost (reference) camera.", ("multibaseline",)),
     ("light_dome", "suzanne", {"resolution_x": 200, "resolution_y": 150, "samples": 4,
                                "reference_spheres": True},
      "Photometric methods: light dome", "One camera, a dome of 12 distant lights, a chrome "
      "sphere and a diffuse reference sphere in view."),
+    ("helmholtz", "sphere", {"resolution_x": 128, "resolution_y": 128, "samples": 1,
+                             "material": "glossy"},
+     "Photometric methods: Helmholtz stereo", "Six cameras, each with a point light at its "
+     "centre, in 7 reciprocal pairs; a glossy sphere (material=glossy)."),
     ("structured_light", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 8},
      "Active: structured light", "A projector (a spot light with an image texture) shows Gray "
      "codes and phase-shifted sinusoids; one camera."),
@@ -191,12 +286,15 @@ def _sections():
     from .addon import rigs
     out = [_stereo_section]
     buildable = set(rigs.builder_kinds())
-    for kind, asset, settings, title, text in RIG_SECTIONS:
-        if kind in buildable and registry.methods(rig=kind):
+    for kind, asset, settings, title, text, *only in RIG_SECTIONS:
+        names = [n for n in (only[0] if only else ()) if n in {m.name for m in registry.methods()}]
+        if kind in buildable and registry.methods(rig=kind) and (names or not only):
             declared = {p.name for p in registry.rig(kind)["params"]}
             kept = {k: v for k, v in settings.items() if k in declared}
-            out.append(lambda folder, progress, quick, a=(kind, asset, kept, title, text):
-                       _rig_section(folder, progress, quick, *a))
+            out.append(lambda folder, progress, quick, a=(kind, asset, kept, title, text),
+                       m=names or None: _rig_section(folder, progress, quick, *a, methods=m))
+    if "tof" in buildable and "tof" in {m.name for m in registry.methods(rig="tof")}:
+        out.append(_surface_section)
     return out
 
 

@@ -80,6 +80,46 @@ def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.
     return mat
 
 
+def color_noise_material(name, scale=6.0, seed=3.0, contrast=(0.35, 0.65)):
+    """A Diffuse BSDF whose colour is one octave of 3-channel noise in object space.
+
+    Every channel varies on its own, so neighbouring surface points differ in hue, not only
+    in brightness: what photo-consistency tests need. ``scale`` (cycles per metre) keeps a
+    feature several pixels wide at the small render sizes of the volumetric rigs, so a surface
+    point looks the same from every camera; ``contrast`` is the band of the noise (which
+    concentrates around 0.5) stretched to albedo 0.05 .. 0.85.
+    """
+    mat, created = node_material(name)
+    if not created:
+        return mat
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Roughness"].default_value = 0.0
+    coord = nt.nodes.new("ShaderNodeTexCoord")
+    noise = nt.nodes.new("ShaderNodeTexNoise")
+    noise.noise_dimensions = "4D"
+    noise.inputs["Scale"].default_value = scale
+    noise.inputs["W"].default_value = seed
+    noise.inputs["Detail"].default_value = 1.0
+    noise.inputs["Roughness"].default_value = 0.5
+    nt.links.new(coord.outputs["Object"], noise.inputs["Vector"])
+    stretch = nt.nodes.new("ShaderNodeMapRange")
+    stretch.data_type = "FLOAT_VECTOR"
+    stretch.clamp = True
+    # the vector sockets share their names with the float ones: select by identifier
+    sockets = {i.identifier: i for i in stretch.inputs}
+    lo, hi = contrast
+    sockets["From_Min_FLOAT3"].default_value = (lo, lo, lo)
+    sockets["From_Max_FLOAT3"].default_value = (hi, hi, hi)
+    sockets["To_Min_FLOAT3"].default_value = (0.05, 0.05, 0.05)
+    sockets["To_Max_FLOAT3"].default_value = (0.85, 0.85, 0.85)
+    nt.links.new(noise.outputs["Color"], stretch.inputs["Vector"])
+    nt.links.new(stretch.outputs["Vector"], bsdf.inputs["Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
 def _mesh_object(name, verts, faces, smooth=True):
     """A mesh object from (N, 3) vertices and equal-sized polygons (M, k), via foreach_set."""
     verts = np.asarray(verts, dtype=np.float32)
@@ -199,7 +239,8 @@ def build_asset(name):
     ----------
     name : str
         One of :data:`ASSETS`: ``demo`` (subdivided Suzanne on a textured ground plane),
-        ``sphere`` (radius 0.5 m), ``cup`` (with a concavity, for carving), ``suzanne``.
+        ``sphere`` (radius 0.5 m), ``cup`` (with a concavity, for carving; a multi-hue
+        noise texture), ``suzanne``.
 
     Returns
     -------
@@ -210,7 +251,10 @@ def build_asset(name):
     if name not in builders:
         raise InputError(f"unknown asset {name!r}; assets are {', '.join(ASSETS)}")
     obj = builders[name]()
-    obj.data.materials.append(noise_material("ScanLab Texture", scale=20.0, seed=1.0))
+    if name == "cup":  # photo-consistency carving needs hue variation resolved by the pixels
+        obj.data.materials.append(color_noise_material("ScanLab Colour Noise"))
+    else:
+        obj.data.materials.append(noise_material("ScanLab Texture", scale=20.0, seed=1.0))
     obj.pass_index = OBJECT_PASS_INDEX
     if name == "demo":
         _ground()

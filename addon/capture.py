@@ -9,6 +9,8 @@ folder is written through :class:`~scanlab.core.capture.CaptureWriter`, so a can
 capture leaves nothing.
 """
 
+import contextlib
+import ctypes
 import os
 import shutil
 import sys
@@ -49,13 +51,22 @@ class SceneState:
             self._saved.append((owner, attr, old))
         setattr(owner, attr, value)
 
+    def call_on_restore(self, undo):
+        """Call ``undo()`` on restore, in reverse order with the attribute changes (for a change
+        that is not an attribute, e.g. a material slot added for the capture)."""
+        self._saved.append((None, undo, None))
+
     def restore(self):
         errors = []
         for owner, attr, value in reversed(self._saved):
             try:
-                setattr(owner, attr, value)
-            except (ReferenceError, AttributeError, TypeError) as err:  # data deleted meanwhile
-                errors.append(f"{attr}: {err}")
+                if owner is None:
+                    attr()
+                else:
+                    setattr(owner, attr, value)
+            except (ReferenceError, AttributeError, TypeError, RuntimeError) as err:
+                # data deleted meanwhile
+                errors.append(f"{getattr(attr, '__name__', attr)}: {err}")
         self._saved.clear()
         self._seen.clear()
         return errors
@@ -112,9 +123,31 @@ def read_exr_rgb(path):
     return np.ascontiguousarray(np.repeat(img[:, :, :1], 3, axis=2))
 
 
+@contextlib.contextmanager
+def blender_log_hidden():
+    """Blender's C code logs every render and save ("Saved: ...") on file descriptor 1; the
+    command line sets SCANLAB_RENDER_LOG=0 so its progress bar and printed results stay
+    readable."""
+    if os.environ.get("SCANLAB_RENDER_LOG", "1") != "0":
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        libc.fflush(None)  # what C stdio still buffers goes to /dev/null, not after the restore
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 def _render(scene, path):
     scene.render.filepath = path
-    with defer_sigint():
+    with defer_sigint(), blender_log_hidden():
         bpy.ops.render.render(write_still=True, scene=scene.name)
     if not os.path.isfile(path):
         raise FileFormatError(f"Cycles did not write {path}")

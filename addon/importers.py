@@ -141,6 +141,38 @@ def voxels_node_group(size):
     return ng
 
 
+NORMAL_ATTRIBUTE = "scanlab_normal"
+
+
+def oriented_points_node_group(radius):
+    """Geometry Nodes: vertices -> discs of ``radius`` facing the ``scanlab_normal`` attribute
+    (oriented points such as PMVS patches; realized, so ``Col`` carries over)."""
+    ng, gin, gout = _io_group("ScanLab Oriented Points")
+    to_points = ng.nodes.new("GeometryNodeMeshToPoints")
+    disc = ng.nodes.new("GeometryNodeMeshCircle")
+    disc.fill_type = "NGON"
+    disc.inputs["Vertices"].default_value = 8
+    disc.inputs["Radius"].default_value = radius
+    normal = ng.nodes.new("GeometryNodeInputNamedAttribute")
+    normal.data_type = "FLOAT_VECTOR"
+    normal.inputs["Name"].default_value = NORMAL_ATTRIBUTE
+    align = ng.nodes.new("FunctionNodeAlignRotationToVector")
+    align.axis = "Z"  # the disc's own normal
+    inst = ng.nodes.new("GeometryNodeInstanceOnPoints")
+    realize = ng.nodes.new("GeometryNodeRealizeInstances")
+    setmat = ng.nodes.new("GeometryNodeSetMaterial")
+    setmat.inputs["Material"].default_value = color_material()
+    ng.links.new(gin.outputs[0], to_points.inputs["Mesh"])
+    ng.links.new(normal.outputs["Attribute"], align.inputs["Vector"])
+    ng.links.new(to_points.outputs["Points"], inst.inputs["Points"])
+    ng.links.new(disc.outputs["Mesh"], inst.inputs["Instance"])
+    ng.links.new(align.outputs["Rotation"], inst.inputs["Rotation"])
+    ng.links.new(inst.outputs["Instances"], realize.inputs["Geometry"])
+    ng.links.new(realize.outputs["Geometry"], setmat.inputs["Geometry"])
+    ng.links.new(setmat.outputs["Geometry"], gout.inputs[0])
+    return ng
+
+
 def _object(name, data, collection, metadata):
     obj = bpy.data.objects.new(name, data)
     results_collection(collection).objects.link(obj)
@@ -175,15 +207,19 @@ def _capture_colors(result, capture):
 
 def import_points(points, name, colors=None, normals=None, collection=RESULTS_COLLECTION,
                   radius=None, metadata=None):
-    """A point cloud object: vertex-only mesh + Geometry Nodes points (shown and rendered)."""
+    """A point cloud object: vertex-only mesh + Geometry Nodes points (shown and rendered);
+    with normals, oriented discs facing them (``oriented_points_node_group``)."""
     me = mesh_from_arrays(name, points, colors=colors, normals=normals)
     obj = _object(name, me, collection, metadata)
     mod = obj.modifiers.new("ScanLab Points", "NODES")
-    mod.node_group = points_node_group(radius or _point_radius(points))
+    radius = radius or _point_radius(points)
+    oriented = normals is not None and NORMAL_ATTRIBUTE in me.attributes
+    mod.node_group = oriented_points_node_group(radius) if oriented else points_node_group(radius)
     return obj
 
 
-def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, metadata=None):
+def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, metadata=None,
+                  texture=None):
     """Turn a result from ``core/results.py`` into a Blender object.
 
     Parameters
@@ -197,14 +233,18 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
         Supplies colours (the reference image) for a depth map that has none.
     metadata : dict, optional
         Stored as custom properties on the object (non-scalars as JSON strings).
+    texture : (T_h, T_w, 3) float array, optional
+        Linear colour of a UV-mapped mesh (attributes ``s``, ``t``): a material showing it.
 
     Returns
     -------
     bpy.types.Object
         A mesh object (depth maps become a mesh without triangles across depth jumps;
         point clouds and voxels a vertex mesh with a Geometry Nodes modifier; normal maps a
-        mesh of the integrated depth coloured by the normals when depth is known, else an empty
-        mesh; either way the normals also become an image named in ``normal_image``).
+        relief mesh of the integrated depth with UVs and a material showing the normal map and
+        albedo (Image Texture > Normal Map > BSDF) when depth is known, else an empty mesh;
+        either way the images are named in ``normal_image``, ``tangent_normal_image`` and
+        ``albedo_image``, see :func:`normal_map_images`).
     """
     meta = {"scanlab_result": getattr(result, "kind", type(result).__name__)}
     meta.update(metadata or {})
@@ -217,8 +257,7 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
         return _object(name, mesh_from_arrays(name, m.vertices, m.faces, m.colors), collection,
                        meta)
     if isinstance(result, R.Mesh):
-        return _object(name, mesh_from_arrays(name, result.vertices, result.faces, result.colors,
-                                              result.normals), collection, meta)
+        return _mesh_object(result, name, collection, meta, texture)
     if isinstance(result, R.PointCloud):
         return import_points(result.points, name, result.colors, result.normals, collection,
                              metadata=meta)
@@ -231,14 +270,10 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
         mod.node_group = voxels_node_group(float(result.voxel_size))
         return obj
     if isinstance(result, R.NormalMap):
-        image = import_normal_image(result.normals, f"{name} normals", result.mask)
-        meta["normal_image"] = image.name
+        images = normal_map_images(result, name)
+        meta.update({f"{k}_image": img.name for k, img in images.items()})
         if result.depth is not None:
-            dm = R.DepthMap(result.depth, result.camera, mask=result.mask,
-                            colors=0.5 + 0.5 * np.nan_to_num(result.normals))
-            m = dm.to_mesh()
-            return _object(name, mesh_from_arrays(name, m.vertices, m.faces, m.colors),
-                           collection, meta)
+            return _relief_object(result, name, images, collection, meta)
         valid = np.ones(result.normals.shape[:2], bool) if result.mask is None else result.mask
         pts = np.zeros((0, 3))
         obj = _object(name, mesh_from_arrays(name, pts), collection, meta)
@@ -293,8 +328,9 @@ def import_normal_image(normals, name, mask=None):
     return img
 
 
-def import_image(array, name):
-    """A float image datablock of an (H, W) or (H, W, 3) array (e.g. a disparity or error map)."""
+def import_image(array, name, is_data=True):
+    """A float image datablock of an (H, W) or (H, W, 3) array (e.g. a disparity or error map);
+    ``is_data=False`` for a colour (linear) such as an albedo."""
     a = np.nan_to_num(np.asarray(array, dtype=np.float32))
     if a.ndim == 2:
         a = np.repeat(a[:, :, None], 3, axis=2)
@@ -302,7 +338,7 @@ def import_image(array, name):
     rgba = np.ones((h, w, 4), dtype=np.float32)
     rgba[:, :, :3] = a[:, :, :3]
     img = bpy.data.images.new(name, w, h, float_buffer=True, alpha=True)
-    img.colorspace_settings.is_data = True
+    img.colorspace_settings.is_data = is_data  # before the pixels: a change reloads them
     img.pixels.foreach_set(rgba[::-1].ravel())
     img.update()
     return img
@@ -311,14 +347,18 @@ def import_image(array, name):
 def import_ply(path, name=None, collection=RESULTS_COLLECTION):
     """Import a PLY (from ScanLab or elsewhere) with :func:`core.io.ply.read_ply`.
 
-    Faces make a mesh; without faces it is a point cloud. Colours become the ``Col`` attribute.
+    Faces make a mesh; without faces it is a point cloud. Colours become the ``Col`` attribute;
+    ``s``, ``t`` the UV map, with ``<stem>_texture.png`` beside the file on a material.
     """
     data = read_ply(path)
     name = name or os.path.splitext(os.path.basename(os.fspath(path)))[0]
     meta = {"scanlab_source": os.path.abspath(os.fspath(path))}
     if "faces" in data and len(data["faces"]):
+        attrs = {k: data[k] for k in ("s", "t") + MESH_SCALARS if k in data}
+        texture = _texture_beside(path) if "s" in attrs and "t" in attrs else None
         return import_result(R.Mesh(data["points"], data["faces"], data.get("colors"),
-                                    data.get("normals")), name, collection, metadata=meta)
+                                    data.get("normals"), attrs), name, collection,
+                             metadata=meta, texture=texture)
     return import_result(R.PointCloud(data["points"], data.get("colors"), data.get("normals")),
                          name, collection, metadata=meta)
 
@@ -330,3 +370,289 @@ def remove_result(obj):
     if me is not None and me.users == 0:
         bpy.data.meshes.remove(me)
 
+
+
+# --- normal maps ----------------------------------------------------------------------------
+def normal_map_images(result, name):
+    """The images of a :class:`~scanlab.core.results.NormalMap`, packed into the .blend.
+
+    Returns
+    -------
+    dict of str -> bpy.types.Image
+        ``normal``: world normals as ``0.5 + 0.5 n`` (Non-Color, black outside the object);
+        ``tangent_normal``: the tangent space of the image plane
+        (:func:`core.photometric.normal_maps.tangent_space_normals`, flat outside), for a plane
+        facing the camera (:func:`import_normal_plane`) or any UV-mapped surface whose tangent
+        frame follows image right / up; ``albedo`` (linear colour) when the result has one.
+        Rows are stored bottom-up, so UV (0, 0) is the image's bottom-left corner.
+    """
+    from ..core.photometric.normal_maps import encode_normals, tangent_space_normals
+    images = {"normal": import_normal_image(result.normals, f"{name} normals", result.mask)}
+    ts = tangent_space_normals(result.normals, result.camera, result.mask)
+    images["tangent_normal"] = import_image(encode_normals(ts), f"{name} tangent normals")
+    if result.albedo is not None:
+        images["albedo"] = import_image(result.albedo, f"{name} albedo", is_data=False)
+    for img in images.values():
+        img.pack()  # generated images are not saved with the .blend otherwise
+    return images
+
+
+def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", uv_map=None):
+    """A material: UV > Image Texture (normals, Non-Color) > Normal Map (``space``) > Diffuse
+    BSDF, whose colour is the albedo image (UV) or 0.8 grey.
+
+    ``space`` is ``OBJECT`` for the world-normal image on the relief mesh (its vertices are in
+    world coordinates, so object space is world space until it is moved, and moving it carries
+    the normals along), ``TANGENT`` for the tangent-space image on a plane or UV-mapped mesh.
+    The Diffuse BSDF makes a photometric-stereo result render as the dome saw the object.
+    ``uv_map`` names the UV map the images and tangents follow (default :data:`UV_MAP`).
+    """
+    uv_map = uv_map or UV_MAP
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 starts without nodes
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Roughness"].default_value = 0.0
+    uv = nt.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = uv_map
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = normal_image
+    tex.extension = "EXTEND"
+    nmap = nt.nodes.new("ShaderNodeNormalMap")
+    nmap.space = space
+    nmap.uv_map = uv_map
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], nmap.inputs["Color"])
+    nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    if albedo_image is not None:
+        alb = nt.nodes.new("ShaderNodeTexImage")
+        alb.image = albedo_image
+        alb.extension = "EXTEND"
+        nt.links.new(uv.outputs["UV"], alb.inputs["Vector"])
+        nt.links.new(alb.outputs["Color"], bsdf.inputs["Color"])
+    else:
+        bsdf.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+#: UV map of imported normal-map meshes: pixel centres of the reference camera's image.
+UV_MAP = "UVMap"
+
+
+def _set_uvs(me, loop_uvs):
+    layer = me.uv_layers.new(name=UV_MAP)
+    layer.data.foreach_set("uv", np.asarray(loop_uvs, np.float32).ravel())
+    return layer
+
+
+def _relief_object(result, name, images, collection, meta):
+    """The integrated depth as a mesh with a UV per pixel centre and the normal-map material."""
+    dm = R.DepthMap(result.depth, result.camera, mask=result.mask,
+                    colors=0.5 + 0.5 * np.nan_to_num(result.normals))
+    m = dm.to_mesh()
+    me = mesh_from_arrays(name, m.vertices, m.faces, m.colors)
+    h, w = result.depth.shape
+    rows, cols = np.nonzero(dm.valid())  # the vertex order of DepthMap.to_mesh
+    uv = np.stack([(cols + 0.5) / w, 1.0 - (rows + 0.5) / h], axis=1)
+    if len(m.faces):
+        _set_uvs(me, uv[np.asarray(m.faces).ravel()])
+    me.materials[0] = normal_map_material(f"{name} normal map", images["normal"],
+                                          images.get("albedo"), space="OBJECT")
+    return _object(name, me, collection, meta)
+
+
+def import_normal_plane(result, name, collection=RESULTS_COLLECTION, distance=None):
+    """A plane facing the result's camera that shades like the relief: the tangent-space map.
+
+    The plane spans the camera's image at ``distance`` (default: the median depth of the
+    result, else 1 m) along the optical axis, so seen from the camera it covers the image
+    exactly; its UVs run along image right and up, the tangent frame
+    :func:`core.photometric.normal_maps.tangent_space_normals` encodes. Copy its material
+    (or the ``tangent_normal`` image with a Normal Map node in Tangent space) onto any
+    UV-mapped surface.
+
+    Returns
+    -------
+    bpy.types.Object
+        A 4-vertex mesh in world coordinates with the material
+        ``<name> tangent normal map``.
+    """
+    from ..core.photometric.normal_maps import camera_plane_frame
+    cam = result.camera
+    if distance is None:
+        ok = np.isfinite(result.depth) if result.depth is not None else None
+        distance = float(np.median(result.depth[ok])) if ok is not None and ok.any() else 1.0
+    if not distance > 0:
+        raise InputError(f"the plane distance must be positive, got {distance}")
+    images = normal_map_images(result, name)
+    w, h = cam.width, cam.height
+    corners = np.array([[-0.5, h - 0.5], [w - 0.5, h - 0.5], [w - 0.5, -0.5], [-0.5, -0.5]])
+    o, d = cam.pixel_rays(corners)
+    axis = np.asarray(cam.R, np.float64)[2]
+    verts = o + d * (distance / (d @ axis))[:, None]  # on the plane at camera z = distance
+    me = mesh_from_arrays(name, verts, np.array([[0, 1, 2], [0, 2, 3]]))
+    _set_uvs(me, np.array([[0, 0], [1, 0], [1, 1], [0, 0], [1, 1], [0, 1]]))
+    me.materials[0] = normal_map_material(f"{name} tangent normal map",
+                                          images["tangent_normal"], images.get("albedo"),
+                                          space="TANGENT")
+    obj = _object(name, me, collection, {"scanlab_result": "normal_plane",
+                                         **{f"{k}_image": i.name for k, i in images.items()}})
+    frame = camera_plane_frame(cam)
+    obj["scanlab_tangent_frame"] = json.dumps(frame.tolist())
+    return obj
+
+
+# --- meshes: UVs, per-vertex scalars, baked texture -----------------------------------------
+#: Per-vertex scalars of fused meshes stored as float point attributes for inspection: the
+#: TSDF's accumulated weight (its certainty) and the Poisson sampling density.
+MESH_SCALARS = ("weight", "density")
+
+
+def _mesh_object(result, name, collection, meta, texture=None):
+    """A mesh result as an object: smooth shaded, ``s``/``t`` attributes as the UV map,
+    ``weight``/``density`` as point attributes, the baked ``texture`` on a material."""
+    me = mesh_from_arrays(name, result.vertices, result.faces, result.colors, result.normals)
+    attrs = result.attributes or {}
+    n = len(me.vertices)
+    if "s" in attrs and "t" in attrs and len(me.loops):
+        st = np.stack([np.asarray(attrs["s"]), np.asarray(attrs["t"])], axis=1)
+        _set_uvs(me, st[np.asarray(result.faces, np.int64).ravel()])  # loops follow the faces
+    for key in MESH_SCALARS:
+        if key in attrs and np.shape(attrs[key]) == (n,):
+            attr = me.attributes.new(key, "FLOAT", "POINT")
+            attr.data.foreach_set("value", np.nan_to_num(np.asarray(attrs[key], np.float32)))
+    if len(me.polygons):
+        me.shade_smooth()
+    if texture is not None:
+        if not me.uv_layers:
+            raise InputError(f"{name}: a texture needs texture coordinates (s, t) on the mesh")
+        image = import_image(texture, f"{name} texture", is_data=False)
+        image.pack()  # generated images are not saved with the .blend otherwise
+        me.materials[0] = texture_material(f"{name} texture", image)
+        meta = dict(meta, texture_image=image.name)
+    return _object(name, me, collection, meta)
+
+
+def _texture_beside(path):
+    """The linear colour of ``<stem>_texture.png`` next to a mesh file (as
+    :func:`core.surface.write_textured` names it), or None."""
+    from ..core.io.images import read_image, srgb_to_linear
+    png = os.path.splitext(os.fspath(path))[0] + "_texture.png"
+    if not os.path.isfile(png):
+        return None
+    img = read_image(png)
+    return srgb_to_linear(img if img.ndim == 3 else np.repeat(img[:, :, None], 3, axis=2))[..., :3]
+
+
+def texture_material(name, image):
+    """A material: UV map > Image Texture (linear colour) > Principled BSDF base colour."""
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 starts without nodes
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = 1.0
+    uv = nt.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = UV_MAP  # the map _mesh_object makes from the s, t attributes
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def bake_normal_map(result, obj, size=512, uv_map=None, depth_tolerance=0.01):
+    """The result's normals as a tangent-space normal map on ``obj``'s own UV map.
+
+    For texture artists: the normals the reference camera saw, baked into the object's UV
+    layout in the tangent frame Blender renders it with (MikkTSpace tangents of the
+    evaluated mesh), :func:`core.photometric.normal_maps.bake_to_uvs`. Texels the camera
+    does not see (hidden, facing away, outside the result's mask, or more than
+    ``depth_tolerance`` off its depth) stay flat. The object and its materials are not
+    changed: plug the returned material (or the image, with a Normal Map node in Tangent
+    space on ``uv_map``) in where wanted.
+
+    Parameters
+    ----------
+    result : NormalMap
+        World-frame normals of one camera (its ``depth`` is used for occlusion when present).
+    obj : bpy.types.Object
+        A mesh object with a UV map, in the result's world frame (where it was scanned).
+    size : int
+        Image side (texels).
+    uv_map : str, optional
+        UV map name (default: the active one).
+
+    Returns
+    -------
+    image : bpy.types.Image
+        ``<object> baked normals``, Non-Color, packed.
+    material : bpy.types.Material
+        UV > Image Texture > Normal Map (Tangent) > Diffuse BSDF.
+    seen : (size, size) bool
+        Texels filled from the camera (row 0 at the image's top).
+    """
+    from ..core.photometric.normal_maps import bake_to_uvs, encode_normals
+    if obj is None or obj.type != "MESH":
+        raise InputError(f"{getattr(obj, 'name', obj)!r} is not a mesh object; bake the normal "
+                         "map onto a mesh with a UV map")
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(depsgraph)
+    me = ev.to_mesh()
+    try:
+        if not me.uv_layers:
+            raise InputError(f"object {obj.name!r} has no UV map; unwrap it first (UV > Smart "
+                             "UV Project)")
+        layer = me.uv_layers.get(uv_map) if uv_map else me.uv_layers.active
+        if layer is None:
+            raise InputError(f"object {obj.name!r} has no UV map {uv_map!r}; it has "
+                             f"{', '.join(u.name for u in me.uv_layers)}")
+        uv_map = layer.name
+        if any(p.loop_total > 4 for p in me.polygons):
+            raise InputError(f"object {obj.name!r} has faces of more than 4 corners, which have "
+                             "no MikkTSpace tangents; triangulate them first")
+        me.calc_tangents(uvmap=uv_map)
+        me.calc_loop_triangles()
+        nl = len(me.loops)
+
+        def loops(attr, k):
+            a = np.empty(nl * k, np.float32)
+            me.loops.foreach_get(attr, a)
+            return a.reshape(nl, k).astype(np.float64) if k > 1 else a.astype(np.float64)
+        vidx = np.empty(nl, np.int32)
+        me.loops.foreach_get("vertex_index", vidx)
+        co = np.empty(len(me.vertices) * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        uv = np.empty(nl * 2, np.float32)
+        # the UV map as its corner attribute: reading layer.data after calc_tangents leaks
+        # (bpy 5.0.1, "Not freed memory blocks" at exit)
+        me.attributes[uv_map].data.foreach_get("vector", uv)
+        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
+        me.loop_triangles.foreach_get("loops", tri)
+        normals, tangents, signs = loops("normal", 3), loops("tangent", 3), \
+            loops("bitangent_sign", 1)
+    finally:
+        ev.to_mesh_clear()
+    M = np.array(obj.matrix_world, np.float64)
+    pos = co.reshape(-1, 3).astype(np.float64)[vidx] @ M[:3, :3].T + M[:3, 3]
+    nrm = normals @ np.linalg.inv(M[:3, :3])  # normals transform by the inverse transpose
+    tan = tangents @ M[:3, :3].T
+    for a in (nrm, tan):
+        a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    if np.linalg.det(M[:3, :3]) < 0:  # a mirrored object flips the bitangent
+        signs = -signs
+    img, seen = bake_to_uvs(result.normals, result.camera, uv.reshape(-1, 2), tri.reshape(-1, 3),
+                            pos, nrm, tan, signs, size=size, depth=result.depth,
+                            mask=result.mask, depth_tolerance=depth_tolerance)
+    image = import_image(encode_normals(img), f"{obj.name} baked normals")
+    image.pack()
+    material = normal_map_material(f"{obj.name} baked normal map", image, space="TANGENT",
+                                   uv_map=uv_map)
+    return image, material, seen

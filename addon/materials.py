@@ -1,6 +1,9 @@
-"""Node materials shared by assets, rigs and importers."""
+"""Node materials shared by assets, rigs and importers, and the capture-time ``material``
+override of the rigs that declare it."""
 
 import bpy
+
+from ..core.errors import InputError
 
 
 def node_material(name):
@@ -16,3 +19,102 @@ def node_material(name):
     mat.node_tree.nodes.clear()
     return mat, True
 
+
+
+# --- the ``material`` override of a capture ---------------------------------------------------
+#: What each ``material`` choice of a rig (core/rigs.py MATERIAL) renders with. Every one is
+#: reciprocal (Helmholtz pairs rely on that) and uniform in colour.
+OVERRIDES = {
+    "diffuse": "Diffuse BSDF, albedo 0.7, roughness 0 (Lambertian: what photometric stereo "
+               "assumes)",
+    "glossy": "Diffuse BSDF (albedo 0.5) + GGX Glossy BSDF (0.5, roughness 0.2): a plastic with "
+              "a specular lobe",
+    "velvet": "Diffuse BSDF (albedo 0.2) + microfiber Sheen BSDF (0.8, roughness 0.5): bright "
+              "toward grazing angles",
+    "metal": "Metallic BSDF (GGX, roughness 0.3, physical conductor, gold-coloured)",
+}
+
+
+def override_material(kind):
+    """The shared material of the override ``kind`` (one of :data:`OVERRIDES`), built once.
+
+    Returns
+    -------
+    bpy.types.Material
+        Named ``ScanLab Override <kind>``.
+    """
+    if kind not in OVERRIDES:
+        raise InputError(f"unknown material override {kind!r}; choices are asis, "
+                         f"{', '.join(OVERRIDES)}")
+    mat, created = node_material(f"ScanLab Override {kind}")
+    if not created:
+        return mat
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+
+    def diffuse(albedo):
+        node = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        node.inputs["Color"].default_value = (albedo, albedo, albedo, 1.0)
+        node.inputs["Roughness"].default_value = 0.0
+        return node
+
+    def add(a, b):
+        node = nt.nodes.new("ShaderNodeAddShader")
+        nt.links.new(a.outputs[0], node.inputs[0])
+        nt.links.new(b.outputs[0], node.inputs[1])
+        return node
+
+    if kind == "diffuse":
+        surface = diffuse(0.7)
+    elif kind == "glossy":
+        gloss = nt.nodes.new("ShaderNodeBsdfGlossy")
+        gloss.distribution = "GGX"  # multiscatter GGX is not exactly reciprocal
+        gloss.inputs["Color"].default_value = (0.5, 0.5, 0.5, 1.0)
+        gloss.inputs["Roughness"].default_value = 0.2
+        surface = add(diffuse(0.5), gloss)
+    elif kind == "velvet":
+        sheen = nt.nodes.new("ShaderNodeBsdfSheen")
+        sheen.distribution = "MICROFIBER"
+        sheen.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+        sheen.inputs["Roughness"].default_value = 0.5
+        surface = add(diffuse(0.2), sheen)
+    else:
+        surface = nt.nodes.new("ShaderNodeBsdfMetallic")
+        surface.distribution = "GGX"
+        surface.fresnel_type = "PHYSICAL_CONDUCTOR"
+        surface.inputs["Roughness"].default_value = 0.3
+        # gold (complex IOR at R, G, B), for a coloured metal
+        surface.inputs["IOR"].default_value = (0.18, 0.42, 1.37)
+        surface.inputs["Extinction"].default_value = (3.42, 2.35, 1.77)
+    nt.links.new(surface.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def apply_material_override(objects, kind, state):
+    """Render ``objects`` with the override material ``kind`` until ``state`` is restored.
+
+    Every material slot of each object is switched to an object-level link holding the
+    override, so the mesh data (possibly shared with other objects) and its materials are left
+    as they are; an object without slots gets one for the capture, removed on restore.
+
+    Parameters
+    ----------
+    objects : iterable of bpy.types.Object
+    kind : str
+        ``asis`` (nothing changes) or one of :data:`OVERRIDES`.
+    state : scanlab.addon.capture.SceneState
+        Records every change; its ``restore()`` puts the user's materials back.
+    """
+    if kind == "asis":
+        return
+    mat = override_material(kind)
+    for obj in objects:
+        if obj is None or not hasattr(obj.data, "materials"):
+            continue
+        if len(obj.material_slots) == 0:
+            obj.data.materials.append(None)
+            # clear(), not pop(): pop leaves the object's slot count at 1 (bpy 5.0.1)
+            state.call_on_restore(obj.data.materials.clear)
+        for slot in obj.material_slots:
+            state.set(slot, "link", "OBJECT")
+            state.set(slot, "material", mat)

@@ -17,17 +17,25 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__),
 import numpy as np  # noqa: E402
 
 
+#: CPU time (all threads of this process) of the best run of the last :func:`_best`: on a
+#: shared, overloaded machine the wall clock waits for other processes, CPU time does not.
+_last_cpu = [np.nan]
+
+
 def _best(fn, repeat=3):
     out, best = None, np.inf
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        if wall < best:
+            best, _last_cpu[0] = wall, time.process_time() - c
     return best, out
 
 
 def _row(label, seconds, extra=""):
-    print(f"  {label:<46} {seconds * 1000:9.1f} ms  {extra}", flush=True)
+    print(f"  {label:<46} {seconds * 1000:9.1f} ms  (cpu {_last_cpu[0] * 1000:7.1f} ms)  {extra}",
+          flush=True)
 
 
 def bench_lambertian():
@@ -93,35 +101,68 @@ def bench_integrate():
 
 
 def _spsolve_baseline():
-    """The same Laplacian system solved by scipy's default spsolve (COLAMD ordering)."""
-    import scipy.sparse as sp
+    """The least-squares system of the full 512x512 bumpy plane (every pixel unknown, the same
+    matrix and right-hand side ``integrate`` builds) solved by scipy: ``spsolve`` (SuperLU,
+    COLAMD order) and sparse LU in our nested-dissection order, against ``solve_laplacian``
+    (multigrid-preconditioned CG); plus a Frankot-Chellappa numpy FFT of the same gradients.
+    Depth errors against the true relief after removing the free offset. (Unpreconditioned
+    scipy ``cg`` took 55 s here under load 20, so it is left out.)"""
     import scipy.sparse.linalg as spla
+    from scanlab.core.photometric import synthetic as S
+    from scanlab.core.photometric.integrate import (align_depth, nested_dissection,
+                                                    normals_to_camera, poisson_system,
+                                                    solve_laplacian)
     n = 512
-    N = n * n
-    idx = np.arange(N).reshape(n, n)
-    a = np.concatenate([idx[:, :-1].ravel(), idx[:-1].ravel()])
-    b = np.concatenate([idx[:, 1:].ravel(), idx[1:].ravel()])
-    w = np.ones(len(a))
-    diag = np.bincount(a, w, N) + np.bincount(b, w, N) + 1e-9
-    A = sp.csc_matrix((np.concatenate([-w, -w, diag]),
-                       (np.concatenate([a, b, np.arange(N)]),
-                        np.concatenate([b, a, np.arange(N)]))),
-                      shape=(N, N))
-    r = np.random.default_rng(0).standard_normal(N)
-    r -= r.mean()
-    from scanlab.core.photometric.integrate import nested_dissection, solve_laplacian
-    mask = np.ones((n, n), bool)
-    py, px = np.divmod(np.arange(N), n)
-    t, _ = _best(lambda: solve_laplacian(A.tocsr(), r, py, px, mask), 2)
-    _row("scanlab solve_laplacian (multigrid-CG), 512x512 Laplacian", t)
+    cam = S.top_down_camera(n, 1.0)
+    depth, _, nrm = S.heightfield_gbuffer(cam, S.DEFAULT_BUMPS, 1.0)
+    mask = np.isfinite(depth)
+    unit = float(np.nanmax(depth) - np.nanmin(depth))
+    print(f"the same Poisson system, full {n}x{n} mask ({int(mask.sum())} unknowns), solvers "
+          "side by side")
+    nc = normals_to_camera(np.where(mask[..., None], nrm, 0), cam)
+    t_build, (A, b, pix) = _best(lambda: poisson_system(nc, mask, cam), 2)
+    _row("scanlab poisson_system (build the matrix)", t_build)
+    py, px = np.divmod(pix, n)
+
+    def report(label, t, x):
+        z = np.full(n * n, np.nan)
+        z[pix] = x
+        za = align_depth(z.reshape(n, n), depth, mask, False)
+        e = np.abs(za - depth)[mask]
+        _row(label, t, f"max {100 * e.max() / unit:.4f} %, rms "
+             f"{100 * np.sqrt(np.mean(e ** 2)) / unit:.4f} % of the relief")
+
+    t, x = _best(lambda: solve_laplacian(A, b, py, px, mask), 2)
+    report("scanlab solve_laplacian (multigrid-CG)", t, x)
     perm = nested_dissection(mask)
-    Ap = A[perm][:, perm].tocsc()
-    t, _ = _best(lambda: spla.splu(Ap, permc_spec="NATURAL",
-                                   options=dict(SymmetricMode=True)).solve(r[perm]), 1)
-    _row("scipy splu, nested-dissection order (the fallback)", t)
-    t = time.perf_counter()
-    spla.spsolve(A, r)
-    _row("scipy spsolve (default COLAMD order)", time.perf_counter() - t)
+    inv = np.empty(len(perm), np.int64)
+    inv[perm] = np.arange(len(perm))
+    Ap = A.tocsc()[perm][:, perm].tocsc()
+    t, x = _best(lambda: spla.splu(Ap, permc_spec="NATURAL",
+                                   options=dict(SymmetricMode=True)).solve(b[perm])[inv], 1)
+    report("scipy splu, nested-dissection order", t, x)
+    Acsc = A.tocsc()
+    t, x = _best(lambda: spla.spsolve(Acsc, b), 1)
+    report("scipy spsolve (SuperLU, default COLAMD order)", t, x)
+    # Frankot-Chellappa in plain numpy on the same (orthographic) gradients
+    nz = np.minimum(nc[..., 2], -0.05)
+    p = -(nc[..., 0] / cam.K[0, 0]) / nz
+    q = -(nc[..., 1] / cam.K[1, 1]) / nz
+    pe, qe = np.zeros_like(p), np.zeros_like(q)
+    pe[:, :-1] = 0.5 * (p[:, :-1] + p[:, 1:])
+    qe[:-1, :] = 0.5 * (q[:-1, :] + q[1:, :])
+
+    def fc_numpy():
+        wx = 2 * np.pi * np.fft.fftfreq(n)[None, :]
+        wy = 2 * np.pi * np.fft.fftfreq(n)[:, None]
+        dx, dy = np.exp(1j * wx) - 1, np.exp(1j * wy) - 1
+        den = np.abs(dx) ** 2 + np.abs(dy) ** 2
+        den[0, 0] = 1.0
+        Z = (np.conj(dx) * np.fft.fft2(pe) + np.conj(dy) * np.fft.fft2(qe)) / den
+        Z[0, 0] = 0.0
+        return np.real(np.fft.ifft2(Z)).ravel()[pix]
+    t, x = _best(fc_numpy, 2)
+    report("numpy Frankot-Chellappa (FFT) of the same gradients", t, x)
 
 
 def bench_calibration():
@@ -166,10 +207,11 @@ def bench_helmholtz():
     from scanlab.core.photometric import synthetic as S
     from scanlab.core.photometric.lambertian import angular_error
 
-    print("Helmholtz: textured glossy bumpy sphere, 6 cameras, 7 reciprocal pairs, 128 depths")
-    cap = S.helmholtz_scene(128, 3)
     meth = registry.get("helmholtz")
     p = meth.resolve({})
+    print(f"Helmholtz: textured glossy bumpy sphere, 6 cameras, 7 reciprocal pairs, "
+          f"{p['n_depths']} depths, window {p['window']}")
+    cap = S.helmholtz_scene(128, 3)
     meth.run(cap, p)
     t, r = _best(lambda: meth.run(cap, p), 1)
     cam = cap.camera()
@@ -192,7 +234,8 @@ def bench_helmholtz():
 
 def main():
     import numba
-    print(f"numba threads: {numba.get_num_threads()}")
+    print(f"numba threads: {numba.get_num_threads()}; load average "
+          f"{', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     bench_lambertian()
     bench_integrate()
     bench_calibration()

@@ -74,6 +74,41 @@ def bench_icp(o3d):
               f"  (max corr. distance {frac * 100:.0f} % diag)  ratio ours/open3d {t / t2:.2f}x")
 
 
+def bench_icp_point_to_point(o3d):
+    """Point-to-point on the same clouds: ours (closest point on the target surface, boundary
+    rejection, Anderson acceleration) against Open3D's point-to-point (nearest samples)."""
+    print("ICP point-to-point, same clouds, 10 deg / 5 % misalignment")
+    pts, nrm = bumpy_object(150_000)
+    diag = diagonal(pts)
+    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
+    B = pts[scan_of(pts, nrm, [0.7071, 0.7071, 0.3])]
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    M = rigid(rodrigues(np.radians(10) * axis), 0.05 * diag * np.array([0.6, 0.64, -0.48]))
+    Bm = transform_points(M, B)
+    icp(Bm[:3000], A[:3000], method="point_to_point")  # warm-up
+    t, res = _timed(lambda: icp(Bm, A, method="point_to_point"), repeat=2)
+    E = res.transform @ M
+    print(f"  ours   : {t * 1000:7.0f} ms  rot err {rotation_angle_deg(E[:3, :3]):.5f} deg  "
+          f"trans err {np.linalg.norm(E[:3, 3]) / diag:.2e} diag  rmse {res.rmse / diag:.2e} "
+          f"diag  iters {res.iterations}")
+    if o3d is None:
+        return
+    reg = o3d.pipelines.registration
+    for frac in (0.1, 0.3):
+        def run():
+            s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Bm))
+            tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(A))
+            return reg.registration_icp(s, tg, frac * diag, np.eye(4),
+                                        reg.TransformationEstimationPointToPoint(),
+                                        reg.ICPConvergenceCriteria(max_iteration=200))
+
+        t2, r2 = _timed(run, repeat=2)
+        E2 = np.asarray(r2.transformation) @ M
+        print(f"  open3d : {t2 * 1000:7.0f} ms  rot err {rotation_angle_deg(E2[:3, :3]):.5f} deg  "
+              f"trans err {np.linalg.norm(E2[:3, 3]) / diag:.2e} diag  (max corr. distance "
+              f"{frac * 100:.0f} % diag)  ratio ours/open3d {t / t2:.2f}x")
+
+
 def _torus_error(v, major, minor):
     ring = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2) - major
     return np.abs(np.sqrt(ring ** 2 + v[:, 2] ** 2) - minor)
@@ -173,6 +208,7 @@ def main():
     if o3d is not None:
         print(f"  peer: Open3D {o3d.__version__}")
     bench_icp(o3d)
+    bench_icp_point_to_point(o3d)
     bench_tsdf(o3d)
     bench_poisson(o3d)
 

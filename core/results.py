@@ -19,12 +19,13 @@ from .io.ply import write_ply
 @dataclass
 class PointCloud:
     """Points (N, 3) float64 in world metres, optional colors (N, 3) in [0, 1], unit normals
-    (N, 3), and named per-point scalars."""
+    (N, 3), named per-point scalars, and method-specific ``extras`` (not saved in the PLY)."""
 
     points: np.ndarray
     colors: np.ndarray = None
     normals: np.ndarray = None
     attributes: dict = field(default_factory=dict)
+    extras: dict = field(default_factory=dict)
 
     kind = "points"
 

@@ -143,6 +143,9 @@ register_rig("laser_sheet", "one camera and a laser sheet (a point light emittin
           "is lit)", min=0.0, max=1e9),
     Param("reference_planes", bool, True, "add a desk under and a wall behind the object (the "
           "calibrate mode needs them)"),
+    Param("positions", int, 1, "turntable positions: the sweep is repeated with the object "
+          "turned about the vertical axis through its centre by 360 / positions degrees each "
+          "time; the laser method merges them into one cloud", min=1, max=72),
 ))
 
 register_rig("shadow", "Bouguet-Perona desk scanner: one camera, a point lamp, a stick "
@@ -167,4 +170,12 @@ register_rig("spacetime", "two cameras and a projector between them showing T ra
     Param("baseline", float, 0.0, "camera baseline (metres); 0 = 1/5 of the camera distance",
           min=0.0, max=100.0),
     Param("projector_strength", float, 40.0, "projector power (W)", min=0.0, max=1e7),
+))
+
+register_rig("stereo_array", "N parallel cameras on a horizontal line with equal baselines, "
+             "the first (leftmost) camera the reference with ground truth (multi-baseline "
+             "stereo)", COMMON + (
+    Param("cameras", int, 5, "number of cameras on the line", min=2, max=64),
+    Param("baseline", float, 0.0, "distance between neighbouring cameras (metres); 0 = 1/16 "
+          "of the camera distance", min=0.0, max=100.0),
 ))

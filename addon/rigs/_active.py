@@ -240,6 +240,16 @@ def dim_world(scene, state, factor=WORLD_FACTOR):
             state.set(sock, "default_value", sock.default_value * factor)
 
 
+def direct_only(scene, state):
+    """Direct light only (restored by ``state``): the instrument's own light is what the
+    method models (its interreflections would draw a second, fainter stripe) and the bounces
+    are most of a render's time."""
+    cy = scene.cycles
+    state.set(cy, "max_bounces", 0)
+    state.set(cy, "caustics_reflective", False)
+    state.set(cy, "caustics_refractive", False)
+
+
 def focal_px(settings):
     return settings["focal_mm"] / SENSOR_MM * settings["resolution_x"]
 

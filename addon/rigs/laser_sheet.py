@@ -8,6 +8,9 @@ along its normal (``translate``) over ``sweep_fraction`` of the object's width. 
 the object and a wall behind it are the reference planes of the calibrate mode; the framing
 is widened (x 1.5) so that the top of the image sees the wall and the bottom the desk.
 Frame keys: ``step``, ``plane`` (world [a, b, c, d], unit normal) and ``laser_origin``.
+With ``positions`` > 1 the sweep is repeated at each turntable position (the object turned
+about the vertical axis through its centre, the desk and wall staying), with the keys
+``position``, ``turntable_deg`` and ``object_transform`` (4x4, rest pose to this pose).
 """
 
 import math
@@ -15,7 +18,8 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, look_matrix, new_camera, new_light, rig_cameras, rig_lights
+from . import (DERIVED_PROP, look_matrix, new_camera, new_light, rig_cameras, rig_lights,
+               rig_target)
 from . import _active
 
 FRAME_WIDEN = 1.5
@@ -65,21 +69,43 @@ def _apply(laser, matrix):
     return apply
 
 
+def turntable(root, position):
+    """(4, 4) world transform of turntable ``position``: a turn by ``360 * position /
+    positions`` degrees about the vertical axis through the rig's centre (the object's)."""
+    n = max(1, int(root.get("positions", 1)))
+    c = np.array(root.matrix_world.translation, dtype=np.float64)
+    a = 2.0 * math.pi * position / n
+    T = np.eye(4)
+    T[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    T[:3, 3] = c - T[:3, :3] @ c
+    return T
+
+
 def frames(root):
     cam = rig_cameras(root)[0]
     laser = rig_lights(root)[0]
+    target = rig_target(root)
+    rest = np.array(target.matrix_world, dtype=np.float64)
     R0 = np.array(root.matrix_world, dtype=np.float64)
+    n_pos = max(1, int(root.get("positions", 1)))
     out = []
-    for i, m in enumerate(_step_matrices(root)):
-        W = R0 @ np.array(m, dtype=np.float64)
-        o = W[:3, 3]
-        nrm = W[:3, 0] / np.linalg.norm(W[:3, 0])
-        plane = [*nrm.tolist(), float(-nrm @ o)]
-        out.append({"camera": cam, "lights": [laser], "object_matrix": None,
-                    "keys": {"step": i, "plane": plane, "laser_origin": o.tolist()},
-                    "name": f"step_{i:04d}", "apply": _apply(laser, m)})
+    for p in range(n_pos):
+        T = turntable(root, p)
+        keys_p = {} if n_pos == 1 else {
+            "position": p, "turntable_deg": 360.0 * p / n_pos, "object_transform": T.tolist()}
+        for i, m in enumerate(_step_matrices(root)):
+            W = R0 @ np.array(m, dtype=np.float64)
+            o = W[:3, 3]
+            nrm = W[:3, 0] / np.linalg.norm(W[:3, 0])
+            plane = [*nrm.tolist(), float(-nrm @ o)]
+            out.append({"camera": cam, "lights": [laser],
+                        "object_matrix": None if n_pos == 1 else Matrix((T @ rest).tolist()),
+                        "keys": dict(keys_p, step=i, plane=plane, laser_origin=o.tolist()),
+                        "name": f"step_{i:04d}" if n_pos == 1 else f"p{p:02d}_step_{i:04d}",
+                        "apply": _apply(laser, m)})
     return out
 
 
 def prepare(root, scene, state, settings):
     _active.dim_world(scene, state)
+    _active.direct_only(scene, state)

@@ -11,7 +11,10 @@ the centre (``P = E 4 pi r^2``).
 
 Frames: one per light (``keys = {"light": i}``, only that light on), then an ``ambient`` frame
 with every dome light off; the core subtracts it (the world's fill light and its reflections
-are not what photometric stereo models).
+are not what photometric stereo models). The capture renders direct light only (no bounces,
+``light_sampling_threshold`` 0: BLENDER-NOTES), and with ``material`` other than ``asis`` the
+target and the reference sphere of its material carry that override
+(:func:`addon.materials.apply_material_override`) until the capture ends.
 
 ``reference_spheres`` adds, in a row below the object in the image: a chrome sphere
 (glossy, roughness :data:`CHROME_ROUGHNESS`, so the sun's highlight is a visible blob), a
@@ -33,9 +36,9 @@ import numpy as np
 from mathutils import Matrix
 
 from . import (DERIVED_PROP, INDEX_PROP, NAME_PROP, SENSOR_MM, look_matrix, new_camera,
-               new_light, rig_cameras, rig_lights, target_bounds, target_points)
+               new_light, rig_cameras, rig_lights, rig_target, target_bounds, target_points)
 from ...core.errors import InputError
-from ..materials import node_material
+from ..materials import apply_material_override, node_material
 from ...core.photometric.synthetic import dome_directions
 from ..convert import fov_half_angles
 
@@ -230,3 +233,12 @@ def frames(root):
     out.append({"camera": cam, "lights": [], "object_matrix": None, "keys": {"ambient": True},
                 "name": "ambient"})
     return out
+
+
+def prepare(root, scene, state, settings):
+    """Direct light only, every light sampled; the ``material`` override on the target and on
+    the reference sphere of its material (both restored after the capture)."""
+    state.set(scene.cycles, "max_bounces", 0)
+    state.set(scene.cycles, "light_sampling_threshold", 0.0)
+    reference = [o for o in root.children if o.get(NAME_PROP) == "sphere_reference"]
+    apply_material_override([rig_target(root)] + reference, settings["material"], state)

@@ -5,18 +5,18 @@ evenly from ``elevation_deg`` to ``second_elevation_deg`` (``rings`` of them, al
 staggered by half a step); ``layout = hemisphere`` spreads ``views`` cameras evenly over the
 band between the two elevations instead (:mod:`core.multiview.layout`). Every camera looks at
 the centre with world +Z up. The distance is ``distance``, or the smallest at which the object
-(scaled by ``margin``) fits in every view. A key light fixed in the world lights the object.
-Every camera gets ground truth (object masks for the silhouettes) unless the rig is given its
-own list.
+(scaled by ``margin``) fits in every view. A key and a fill light fixed in the world light the
+object from opposite sides. Every camera gets ground truth (object masks for the silhouettes)
+unless the rig is given its own list.
 """
 
 
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, add_key_light, GT_PROP, look_matrix, new_camera, rig_cameras
+from . import DERIVED_PROP, GT_PROP, look_matrix, new_camera, rig_cameras
 from ...core.multiview.layout import hemisphere_eyes, ring_eyes
-from .turntable import _fit
+from .turntable import _fit, add_lights
 
 NAME_FORMAT = "cam_{:03d}"
 
@@ -35,7 +35,7 @@ def eyes_of(settings, distance):
 
 
 def build(root, target, settings):
-    """The cameras of the layout and a key light."""
+    """The cameras of the layout, a key and a fill light."""
     centre, radius, distance = _fit(target, settings)
     root.matrix_world = Matrix.Translation(centre.tolist())
     root.empty_display_size = radius * 0.25
@@ -47,7 +47,7 @@ def build(root, target, settings):
     root[DERIVED_PROP] = {"distance": distance, "radius": radius, "centre": centre.tolist()}
     if not str(root.get(GT_PROP, "")).strip():
         root[GT_PROP] = "all"  # the silhouette methods need every view's object mask
-    add_key_light(root, distance)
+    add_lights(root, distance)
 
 
 def frames(root):

@@ -5,13 +5,16 @@ The camera looks at the target from the front, :data:`ELEVATION_DEG` above, fram
 wall (the reference bands of the method). The lamp stands to the left at
 :data:`LAMP_ELEVATION_DEG`, :data:`LAMP_DISTANCE` object radii away, with radius
 ``lamp_radius`` x its distance (a soft shadow edge the method interpolates in time). The stick
-is a thin horizontal cylinder along Y at :data:`STICK_HEIGHT` of the lamp's height above the
-desk, invisible to the camera but casting its shadow; each frame moves it along X so that the
-leading shadow edge sweeps the desk and the wall from left to right. Frame keys ``step`` and
-``stick_x`` (world, ground truth only). The desk and wall planes go to
-``rig_params.reference_planes``.
+is a thin horizontal cylinder at :data:`STICK_HEIGHT` of the lamp's height above the desk,
+invisible to the camera but casting its shadow. Its axis is turned :data:`STICK_AZIMUTH_DEG`
+from the viewing direction: a shadow plane contains the stick's axis, and with the stick
+along the line of sight the camera rays would meet the planes at 10-15 degrees (every error
+of a plane or a shadow time magnified 4-5 times in depth); turned by 45 degrees they meet at
+45-55. Each frame moves the stick across its axis so that the leading shadow edge sweeps the
+object (its box, with :data:`SWEEP_MARGIN` either side), the edge crossing the desk and the
+wall meanwhile. Frame keys ``step`` and ``stick_location`` (world, ground truth only; the axis
+is ``rig_params.stick_axis``). The desk and wall planes go to ``rig_params.reference_planes``.
 """
-
 import math
 
 import bpy
@@ -28,9 +31,11 @@ LAMP_AZIMUTH_DEG = -75.0
 LAMP_DISTANCE = 6.0
 STICK_HEIGHT = 0.55
 STICK_WIDTH = 0.25  # of the object radius
+SWEEP_MARGIN = 0.08  # of the stick's travel over the object, before and after it
+STICK_AZIMUTH_DEG = -45.0  # the stick's axis, turned about +Z from +Y (the line of sight)
 
 
-def _stick(root, length, width):
+def _stick(root, length, width, azimuth):
     me = bpy.data.meshes.new("ScanLab shadow stick")
     import bmesh
     bm = bmesh.new()
@@ -42,7 +47,7 @@ def _stick(root, length, width):
     root.users_collection[0].objects.link(obj)
     obj.parent = root
     obj.matrix_parent_inverse = Matrix.Identity(4)
-    obj.rotation_euler = (math.pi / 2, 0.0, 0.0)  # along Y
+    obj.rotation_euler = (math.pi / 2, 0.0, azimuth)  # along Y, then turned about Z
     obj.visible_camera = False
     obj[NAME_PROP] = "stick"
     obj.pass_index = 0
@@ -65,19 +70,28 @@ def build(root, target, settings):
               settings["lamp_strength"], shadow_soft_size=settings["lamp_radius"] * ldist)
     h = z0 + STICK_HEIGHT * (lamp_local[2] - z0)
     w = STICK_WIDTH * radius
-    _stick(root, 30.0 * radius, w)
-    # stick x (rig frame) whose leading edge shadows points x_t on the desk / the wall top
+    beta = math.radians(STICK_AZIMUTH_DEG)
+    _stick(root, 30.0 * radius, w, beta)
+    axis = np.array([-math.sin(beta), math.cos(beta), 0.0])
+    across = np.array([math.cos(beta), math.sin(beta), 0.0])  # the stick's travel
+    # the sweep spends its frames on the object: the stick's offset (along ``across``, rig
+    # frame) whose leading edge's shadow plane passes through each corner of the object's
+    # box, plus a margin; frames outside that range would only cut the time resolution
     L = lamp_local
-    xs = []
-    wall_y = planes.get("wall", [0, -1, 0, 0])[3] - centre[1]
-    zw = min(z0 + 2.0 * radius, h - 0.3 * radius)
-    for X in (np.array([-2.5 * radius, 0.0, z0]), np.array([2.5 * radius, 0.0, z0]),
-              np.array([-2.5 * radius, wall_y, zw]), np.array([2.5 * radius, wall_y, zw])):
-        s = (L[2] - h) / (L[2] - X[2])
-        xs.append(L[0] + s * (X[0] - L[0]) - w / 2)
+    offsets = []
+    for cx in (lo[0], hi[0]):
+        for cy in (lo[1], hi[1]):
+            for cz in (lo[2], hi[2]):
+                X = np.array([cx, cy, cz]) - centre
+                if X[2] < h - 1e-6 * radius:
+                    s = (L[2] - h) / (L[2] - X[2])
+                    offsets.append(L @ across + s * ((X - L) @ across) - w / 2)
+    span = max(offsets) - min(offsets)
+    s0, s1 = min(offsets) - SWEEP_MARGIN * span, max(offsets) + SWEEP_MARGIN * span
     root[DERIVED_PROP] = {"distance": d, "radius": radius, "stick_height": float(h),
-                          "stick_width": float(w), "stick_x0": float(min(xs)),
-                          "stick_x1": float(max(xs)),
+                          "stick_width": float(w), "stick_offset0": float(s0),
+                          "stick_offset1": float(s1), "stick_axis": axis.tolist(),
+                          "stick_across": across.tolist(),
                           "reference_planes": _active.reference_planes_json(planes)}
 
 
@@ -94,12 +108,13 @@ def frames(root):
     n = int(root["steps"])
     c = np.array(root.matrix_world.translation)
     out = []
+    across = np.array(list(dv["stick_across"]), dtype=np.float64)
     for i in range(n):
-        x = dv["stick_x0"] + (dv["stick_x1"] - dv["stick_x0"]) * i / max(1, n - 1)
-        loc = (float(x), 0.0, float(dv["stick_height"]))
+        off = dv["stick_offset0"] + (dv["stick_offset1"] - dv["stick_offset0"]) * i / max(1, n - 1)
+        loc = off * across + np.array([0.0, 0.0, float(dv["stick_height"])])
         out.append({"camera": cam, "lights": None, "object_matrix": None,
-                    "keys": {"step": i, "stick_x": float(x + c[0])}, "name": f"step_{i:04d}",
-                    "apply": _apply(stick, loc)})
+                    "keys": {"step": i, "stick_location": (loc + c).tolist()},
+                    "name": f"step_{i:04d}", "apply": _apply(stick, tuple(map(float, loc)))})
     return out
 
 

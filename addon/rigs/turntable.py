@@ -5,9 +5,9 @@ pose the fixed camera has relative to the turned object (``camera_matrix``), eac
 camera ``view_NNN`` in capture.json (and ``view_2NNN`` for the optional second ring at
 ``second_elevation_deg``). Angle ``a`` of the table is the camera at azimuth ``-a`` about the
 vertical axis through the object's bounding-box centre (:func:`core.multiview.layout.
-turntable_eyes`), so the key light stays fixed relative to the object, as with a light that
-turns with the table. The distance is ``distance``, or the smallest at which the object
-(scaled by ``margin``) fits in every view. Every view gets ground truth (object masks for the
+turntable_eyes`), so the key and fill lights stay fixed relative to the object, as with
+lights that turn with the table. The distance is ``distance``, or the smallest at which the
+object (scaled by ``margin``) fits in every view. Every view gets ground truth (object masks for the
 silhouettes) unless the rig is given its own list.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import DERIVED_PROP, add_key_light, GT_PROP, SENSOR_MM, look_matrix, new_camera, \
-    rig_cameras, target_bounds, target_points
+    new_light, rig_cameras, target_bounds, target_points
 from ...core.errors import InputError
 from ...core.multiview.layout import turntable_eyes
 from ..convert import fov_half_angles
@@ -41,6 +41,27 @@ def _fit(target, settings):
     return centre, radius, distance
 
 
+#: Directions towards the key and the fill light (rig axes): equal suns from opposite
+#: azimuths at 57 degrees elevation.
+KEY = (-0.4, -0.5, 1.0)
+FILL = (0.4, 0.5, 1.0)
+
+
+def add_lights(root, distance):
+    """A key light and a fill light of the same strength from the opposite side.
+
+    Inside a concave object (a cup) the key alone leaves walls in deep shadow, lit only by
+    the grey world, where a few render samples leave mostly noise for the colour tests of the
+    volumetric methods; with the fill every wall that faces up or sideways is lit directly.
+    Both are fixed in the world, so every view sees the same shading of a surface point.
+    """
+    add_key_light(root, distance, direction=KEY)
+    d = np.asarray(FILL, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    new_light(root, "fill", 1, "SUN", look_matrix(d * distance, [0.0, 0.0, 0.0]), 3.0,
+              angle=math.radians(2.0))
+
+
 def build(root, target, settings):
     """One camera (moved per frame) and a key light fixed relative to the object."""
     centre, radius, distance = _fit(target, settings)
@@ -56,7 +77,7 @@ def build(root, target, settings):
     root["scanlab_path"] = np.concatenate([eyes, angles[:, None]], axis=1).ravel().tolist()
     if not str(root.get(GT_PROP, "")).strip():
         root[GT_PROP] = "all"  # the silhouette methods need every view's object mask
-    add_key_light(root, distance)
+    add_lights(root, distance)
 
 
 def frames(root):

@@ -25,6 +25,7 @@ from ..registry import Param
 from ..results import PointCloud
 from .common import OUTPUT_PARAMS, frame_indices, keep_points, object_mask
 from .geometry import as_plane, fit_plane, ray_plane, reference_planes
+from .merge import merge_sweeps
 
 PARAMS = (
     Param("estimator", str, "centroid", "stripe centre: centre of mass of the run (centroid) "
@@ -53,6 +54,16 @@ PARAMS = (
           "height) sees only reference planes (the back wall)", min=0.01, max=0.5),
     Param("bottom_band", float, 0.15, "calibrate: the bottom band sees only reference planes "
           "(the desk)", min=0.01, max=0.5),
+    Param("merge_tolerance", float, 0.004, "turntable positions: a point farther than this "
+          "(fraction of the object's diagonal) from another position's surface, where that "
+          "position sees it too, is contradicted by it; points contradicted by more positions "
+          "than confirm them are dropped", min=1e-5, max=0.5),
+    Param("unmasked_reference_tolerance", float, 0.02, "turntable positions without an "
+          "object mask (the capture's mask shows the rest pose only): points within this "
+          "fraction of the diagonal of a reference plane are dropped", min=0.0, max=0.5),
+    Param("align", str, "none", "turntable positions: trust the rig's turntable angles (none) "
+          "or refine each position onto the others by point-to-plane ICP (icp)",
+          choices=("none", "icp")),
 ) + OUTPUT_PARAMS
 
 
@@ -214,20 +225,23 @@ def calibrate_sheet(origins, directions, refs, tolerance, min_inliers=20):
 
 
 # --- the method -------------------------------------------------------------------------------
-def run_laser(capture, params, progress=None, cancelled=None):
-    """Method ``laser``: PointCloud of every stripe centre of every frame."""
-    cam = capture.camera()
-    idx = frame_indices(capture, cam.name)
-    idx = [i for i in idx if "plane" in capture.frames[i] or params["plane_source"] == "calibrate"]
-    if not idx:
-        raise CaptureError("no frame carries a sheet 'plane'; capture with the laser_sheet rig "
-                           "or use plane_source=calibrate")
+def frame_pose(frame):
+    """(4, 4) transform of the object from its rest pose to its pose in ``frame`` (the frame
+    key ``object_transform`` of a turntable position; identity without one)."""
+    T = frame.get("object_transform")
+    if T is None:
+        return np.eye(4)
+    T = np.asarray(T, np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise CaptureError("a frame's object_transform must be a finite 4x4 matrix")
+    return T
+
+
+def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progress, done, total):
+    """Stripe points (world, the frames' object pose), colours, frame ids of one sweep."""
     stack = np.stack([capture.image(i, gray=True) for i in idx]).astype(np.float32)
     ambient = stack.min(axis=0)
     colour_img = capture.image(idx[0])
-    mask = object_mask(capture, cam, params.get("use_mask", True))
-    refs = list(reference_planes(capture).values())
-    diag = capture.diagonal or 1.0
     all_pts, all_cols, all_frame = [], [], []
     calibrated, skipped = [], 0
     for n, i in enumerate(idx):
@@ -243,6 +257,7 @@ def run_laser(capture, params, progress=None, cancelled=None):
             resid *= float(np.median(ambient))
         uv, _ = stripe_centres(resid, params["threshold"], params["min_peak"],
                                params["max_width"], params["estimator"], along)
+        report(progress, (done + n + 1) / total, f"stripe {done + n + 1}/{total}")
         if len(uv) == 0:
             continue
         o, d = cam.pixel_rays(uv)
@@ -267,20 +282,73 @@ def run_laser(capture, params, progress=None, cancelled=None):
         all_pts.append(pts[keep])
         all_cols.append(colour_img[iv[keep], iu[keep]])
         all_frame.append(np.full(int(keep.sum()), i, np.float32))
-        report(progress, (n + 1) / len(idx), f"stripe {n + 1}/{len(idx)}")
     if not all_pts:
-        raise InputError("no laser stripe was found in any frame; lower threshold / min_peak or "
-                         "check that the sheet hits the object")
-    pts = np.concatenate(all_pts)
+        return np.zeros((0, 3)), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), \
+            calibrated, skipped
     cols = np.concatenate(all_cols).astype(np.float32)
-    frame = np.concatenate(all_frame)
-    keep = keep_points(capture, pts, params)
-    cols = cols[keep]
     if cols.ndim == 1:
         cols = np.repeat(cols[:, None], 3, axis=1)
+    return np.concatenate(all_pts), cols, np.concatenate(all_frame), calibrated, skipped
+
+
+def run_laser(capture, params, progress=None, cancelled=None):
+    """Method ``laser``: PointCloud of every stripe centre of every frame, with normals.
+
+    Frames with a ``position`` key (turntable positions of the ``laser_sheet`` rig, each with
+    the object's ``object_transform``) are reconstructed position by position, mapped back to
+    the object's rest pose and merged into one consistent cloud (:mod:`.merge`).
+    """
+    cam = capture.camera()
+    idx = frame_indices(capture, cam.name)
+    idx = [i for i in idx if "plane" in capture.frames[i] or params["plane_source"] == "calibrate"]
+    if not idx:
+        raise CaptureError("no frame carries a sheet 'plane'; capture with the laser_sheet rig "
+                           "or use plane_source=calibrate")
+    positions = sorted({int(capture.frames[i].get("position", 0)) for i in idx})
+    groups = [[i for i in idx if int(capture.frames[i].get("position", 0)) == p]
+              for p in positions]
+    refs = list(reference_planes(capture).values())
+    diag = capture.diagonal or 1.0
+    gt_mask = object_mask(capture, cam, params.get("use_mask", True))
+    clouds, colours, frames, viewpoints = [], [], [], []
+    calibrated, skipped, done = [], 0, 0
+    for group in groups:
+        T = frame_pose(capture.frames[group[0]])
+        # the ground-truth mask shows the object in its rest pose only
+        mask = gt_mask if np.allclose(T, np.eye(4)) else None
+        pts, cols, frame, cal, sk = _sweep_points(capture, cam, group, params, mask, refs, diag,
+                                                  cancelled, progress, done, len(idx))
+        done += len(group)
+        calibrated += cal
+        skipped += sk
+        # the reference planes stay where they are while the object turns: drop them in the
+        # frames' world, crop to the object's bounds in its rest pose
+        # without an object mask the desk's own stripe, seen at a grazing angle near the
+        # object's foot, scatters well beyond the masked tolerance
+        tol = params["reference_tolerance"] if mask is not None else \
+            max(params["reference_tolerance"], params["unmasked_reference_tolerance"])
+        keep = keep_points(capture, pts, dict(params, crop_margin=-1.0, reference_tolerance=tol))
+        Ti = np.linalg.inv(T)
+        rest = pts[keep] @ Ti[:3, :3].T + Ti[:3, 3]
+        inside = keep_points(capture, rest, dict(params, drop_reference=False))
+        clouds.append(rest[inside])
+        colours.append(cols[keep][inside])
+        frames.append(frame[keep][inside])
+        viewpoints.append(Ti[:3, :3] @ cam.center + Ti[:3, 3])
+    if not sum(len(c) for c in clouds):
+        raise InputError("no laser stripe was found in any frame; lower threshold / min_peak or "
+                         "check that the sheet hits the object")
+    merged = merge_sweeps(clouds, viewpoints, params["merge_tolerance"] * diag,
+                          align=params["align"] if len(clouds) > 1 else "none")
+    cols = np.concatenate([c[k] for c, k in zip(colours, merged["keep"])])
+    frame = np.concatenate([f[k] for f, k in zip(frames, merged["keep"])])
     if len(cols):
         cols = np.clip(cols / max(float(np.percentile(cols, 99)), 1e-9), 0, 1)
-    cloud = PointCloud(pts[keep], cols, None, {"frame": frame[keep]})
+    attrs = {"frame": frame}
+    if len(clouds) > 1:
+        attrs["position"] = np.asarray(positions, np.float32)[merged["sweep"]]
+    cloud = PointCloud(merged["points"], cols, merged["normals"], attrs)
     cloud.extras = {"camera": cam, "calibrated_planes": calibrated, "frames_skipped": skipped,
-                    "method": "laser"}
+                    "positions": len(clouds), "merge_dropped": merged["dropped"],
+                    "merge_transforms": merged["transforms"], "method": "laser"}
     return cloud

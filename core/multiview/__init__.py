@@ -14,6 +14,9 @@ from .mesh import grid_mesh
 from .silhouette import carve_silhouettes, visual_hull
 from .views import SILHOUETTE_SOURCES, load_views
 from .visibility import colored_grid, surface_colors
+from . import multibaseline  # noqa: F401,E402 - registers multibaseline
+from . import plane_sweep  # noqa: F401,E402 - registers plane_sweep
+from . import pmvs  # noqa: F401,E402 - registers pmvs
 
 RIGS = ("turntable", "ring")
 
@@ -34,17 +37,22 @@ _GRID = (
 def _photo(threshold):
     return (
         Param("threshold", float, threshold, "photo-consistency: largest standard deviation "
-              "over the cameras of a voxel's colour (linear radiance) for it to stay",
-              min=0.0, max=10.0),
+              "over the cameras of a voxel's colour for it to stay, as a fraction of its mean "
+              "brightness (with relative=false: in linear radiance)", min=0.0, max=10.0),
         Param("min_views", int, 2, "cameras that must see a voxel before its colours are "
               "judged", min=1, max=1000),
         Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
               "silhouette (and ignore background pixels)"),
         Param("best_match", bool, True, "judge each camera by its footprint pixel closest to "
               "the common colour (tolerates where in a voxel the surface passes)"),
-        Param("shading_invariant", bool, True, "compare brightness-normalised colours "
+        Param("shading_invariant", bool, False, "compare brightness-normalised colours "
               "(robust at edges between differently lit faces, and to lights that turn with "
               "a turntable)"),
+        Param("relative", bool, True, "threshold as a fraction of the voxel's brightness "
+              "(one threshold for lit faces and shadows, whatever the exposure)"),
+        Param("trim", float, 0.25, "share of a voxel's cameras left out of its colour test as "
+              "outliers, the farthest from the mean first (mixed pixels, grazing views, render "
+              "noise)", min=0.0, max=0.75),
         Param("max_shading_ratio", float, 3.0, "with shading_invariant: a voxel whose "
               "brightness differs between cameras by more than this factor is inconsistent "
               "anyway (so textures of one hue still carve; 0 = off)", min=0.0, max=100.0),
@@ -70,20 +78,24 @@ register(Method(
     summary="Seitz-Dyer voxel colouring: one near-to-far sweep in layers of distance from the "
             "cameras' convex hull, occlusion bitmaps, colour-variance test; cameras must all "
             "lie on one side of the object (e.g. a ring above it)",
-    params=_GRID + _photo(0.02),
+    params=_GRID + _photo(0.15),
     run=voxel_coloring))
 
 register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
             "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _photo(0.04) + (
+    params=_GRID + _photo(0.25) + (
         Param("max_passes", int, 10, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "
               "this far behind it, seen from the grid centre (degrees)", min=0.0, max=60.0),
         Param("dilate", float, 0.0, "grow the silhouette tests of the starting visual hull by "
               "this many pixels", min=0.0, max=64.0),
+        Param("max_view_angle_deg", float, 75.0, "consult only the cameras within this angle "
+              "of the carved model's outward normal at a voxel (grazing views see other "
+              "surface points than the voxel stands for; 180 = every camera)",
+              min=10.0, max=180.0),
     ),
     run=space_carving))
 

@@ -19,10 +19,14 @@ from ._project import cam_point, centre_span, face_width, get_bit, half_widths, 
 #: gap through which a voxel behind it would be seen).
 MARK = 0.8660254037844386
 
+#: Brightness (linear radiance) added to a voxel's mean before a relative standard deviation:
+#: keeps the ratio finite where the images are black.
+DARK = 0.01
+
 
 @numba.njit(cache=True, nogil=True)
 def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil,
-                best=False, chroma=False, max_ratio=3.0):
+                best, chroma, max_ratio, centers, nx, ny, nz, cos_min, relative, trim):
     """Statistics of the unoccluded footprint pixels of the voxel centred at (X, Y, Z).
 
     Parameters
@@ -47,6 +51,22 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         With ``chroma``: a voxel whose brightness differs between cameras by more than this
         factor (on brightness + 0.02) is inconsistent whatever its chromaticity (``std`` is
         returned as infinity), so that textures of one hue still carve.
+    nx, ny, nz : float
+        Outward unit normal of the voxel model at the voxel (0 when unknown).
+    cos_min : float
+        With a normal: cameras that see the voxel at more than ``acos(cos_min)`` from it are
+        not consulted (at grazing views the centre of a voxel the surface merely cuts projects
+        onto surface points far from the one it stands for).
+    centers : (n, 3) float
+        Camera centres (world, metres).
+    relative : bool
+        Return ``std`` divided by the mean brightness of the voxel plus ``DARK`` (a fraction
+        rather than radiance), so one threshold serves lit faces and shadows alike.
+    trim : float
+        Share of the cameras left out of ``std`` and the mean as outliers, the farthest from
+        the mean one at a time (a mixed pixel at an occluding edge, a grazing view, render
+        noise in a shadow): a true surface voxel stays when most cameras agree, while the
+        cameras of a voxel in free space see scattered surface points and disagree anyway.
 
     Returns
     -------
@@ -72,12 +92,20 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     lmax = 0.0
     spans = np.empty((n, 4), np.int64) if best else np.empty((1, 4), np.int64)
     seen = np.zeros(n, np.uint8) if best else np.zeros(1, np.uint8)
+    cols = np.empty((n, 3))
+    use_normal = cos_min > -1.0 and (nx != 0.0 or ny != 0.0 or nz != 0.0)
     for c in range(n):
         if active[c] == 0:
             continue
         x, y, z = cam_point(R, t, c, X, Y, Z)
         if ortho[c] == 0 and z <= 0.5 * vs:
             continue
+        if use_normal:
+            dx = centers[c, 0] - X
+            dy = centers[c, 1] - Y
+            dz = centers[c, 2] - Z
+            if nx * dx + ny * dy + nz * dz < cos_min * math.sqrt(dx * dx + dy * dy + dz * dz):
+                continue
         u, v = to_pixel(intr, ortho, c, x, y, z)
         w = size[c, 0]
         h = size[c, 1]
@@ -139,6 +167,9 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         q0 += r * r
         q1 += g * g
         q2 += b * b
+        cols[nviews, 0] = r
+        cols[nviews, 1] = g
+        cols[nviews, 2] = b
         nviews += 1
     if nviews == 0:
         return 0, 0.0, 0.0, 0.0, 0.0
@@ -152,6 +183,7 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         q0 = 0.0
         q1 = 0.0
         q2 = 0.0
+        kk = 0
         for c in range(n):
             if seen[c] == 0:
                 continue
@@ -186,11 +218,44 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
             q0 += r * r
             q1 += g * g
             q2 += b * b
+            cols[kk, 0] = r
+            cols[kk, 1] = g
+            cols[kk, 2] = b
+            kk += 1
         m0 = s0 / nviews
         m1 = s1 / nviews
         m2 = s2 / nviews
-    var = (max(q0 / nviews - m0 * m0, 0.0) + max(q1 / nviews - m1 * m1, 0.0)
-           + max(q2 / nviews - m2 * m2, 0.0)) / 3.0
+    nk = nviews
+    drop = int(trim * nviews)
+    if drop > 0 and nviews - drop >= 2:
+        keep = np.ones(nviews, np.uint8)
+        for _ in range(drop):
+            far = -1
+            fd = -1.0
+            for k in range(nviews):
+                if keep[k]:
+                    d0 = cols[k, 0] - m0
+                    d1 = cols[k, 1] - m1
+                    d2 = cols[k, 2] - m2
+                    d = d0 * d0 + d1 * d1 + d2 * d2
+                    if d > fd:
+                        fd = d
+                        far = k
+            keep[far] = 0
+            nk -= 1
+            s0 -= cols[far, 0]
+            s1 -= cols[far, 1]
+            s2 -= cols[far, 2]
+            q0 -= cols[far, 0] * cols[far, 0]
+            q1 -= cols[far, 1] * cols[far, 1]
+            q2 -= cols[far, 2] * cols[far, 2]
+            m0 = s0 / nk
+            m1 = s1 / nk
+            m2 = s2 / nk
+    var = (max(q0 / nk - m0 * m0, 0.0) + max(q1 / nk - m1 * m1, 0.0)
+           + max(q2 / nk - m2 * m2, 0.0)) / 3.0
+    if relative and not chroma:
+        return nviews, math.sqrt(var) / ((m0 + m1 + m2) / 3.0 + DARK), m0, m1, m2
     if chroma:
         lm = lsum / nviews
         sd = math.sqrt(var) * lm

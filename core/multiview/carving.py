@@ -12,6 +12,8 @@ carved. Sweeps repeat until a whole pass carves nothing (or ``max_passes``); wha
 the photo hull, contained in the visual hull it started from.
 """
 
+import math
+
 import numba
 import numpy as np
 from numba import prange
@@ -43,8 +45,34 @@ def _is_surface(occ, i, j, l):
 
 
 @numba.njit(cache=True, nogil=True)
+def _normal(occ, i, j, l, rad):
+    """Outward unit normal of the voxel model at (i, j, l): the mean offset of the empty
+    voxels (out of the grid counts as empty) within ``rad`` voxels; (0, 0, 0) when balanced."""
+    nx, ny, nz = occ.shape
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for a in range(-rad, rad + 1):
+        for b in range(-rad, rad + 1):
+            for c in range(-rad, rad + 1):
+                if a * a + b * b + c * c > rad * rad:
+                    continue
+                p = i + a
+                q = j + b
+                r = l + c
+                if p < 0 or q < 0 or r < 0 or p >= nx or q >= ny or r >= nz or occ[p, q, r] == 0:
+                    sx += a
+                    sy += b
+                    sz += c
+    norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if norm == 0.0:
+        return 0.0, 0.0, 0.0
+    return sx / norm, sy / norm, sz / norm
+
+
+@numba.njit(cache=True, nogil=True)
 def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images, masks, bits,
-           use_sil, threshold, min_views, lead, best, chroma, max_ratio):
+           use_sil, threshold, min_views, lead, best, chroma, max_ratio, cos_min, relative, trim):
     dims = occ.shape
     nk = dims[axis]
     n1 = dims[1] if axis == 0 else dims[0]
@@ -76,10 +104,12 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
                 flag[p, q] = 0
                 if nact < min_views:
                     continue
+                ux, uy, uz = _normal(occ, i, j, l, 2)
                 nv, sd, r, g, b = consistency(origin[0] + i * vs, origin[1] + j * vs,
                                               origin[2] + l * vs, vs, active, R, t, intr, ortho,
                                               size, images, masks, bits, use_sil, best, chroma,
-                                              max_ratio)
+                                              max_ratio, centers, ux, uy, uz, cos_min,
+                                              relative, trim)
                 if nv < 0 or (nv >= min_views and sd > threshold):
                     flag[p, q] = 1
         for p in range(n1):
@@ -105,7 +135,9 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
 
 def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
                 use_silhouettes=True, max_passes=10, min_angle_deg=10.0, best_match=True,
-                chroma=True, max_ratio=3.0, progress=None, cancelled=None):
+                chroma=True, max_ratio=3.0, max_view_angle_deg=90.0, relative=False, trim=0.0,
+                progress=None,
+                cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters
@@ -150,6 +182,8 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
     centre = origin + 0.5 * (np.asarray(occ.shape) - 1) * float(voxel_size)
     lead = np.sin(np.radians(float(min_angle_deg))) * np.linalg.norm(views.centers - centre,
                                                                       axis=1)
+    cos_min = math.cos(math.radians(float(max_view_angle_deg))) if max_view_angle_deg < 180 \
+        else -1.0
     carved = []
     sweeps = [(a, s) for a in range(3) for s in (1, -1)]
     for p in range(int(max_passes)):
@@ -162,7 +196,8 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
             total += _sweep(occ, axis, sign, origin, float(voxel_size), views.centers, R, t,
                             intr, ortho, size, views.images, views.masks, bits,
                             bool(use_silhouettes), float(threshold), int(min_views), lead,
-                            bool(best_match), bool(chroma), float(max_ratio))
+                            bool(best_match), bool(chroma), float(max_ratio), cos_min,
+                            bool(relative), float(trim))
         carved.append(int(total))
         if total == 0:
             break
@@ -214,6 +249,8 @@ def space_carving(capture, params, progress=None, cancelled=None):
                        params.get("min_angle_deg", 10.0), params.get("best_match", True),
                        params.get("shading_invariant", True),
                        params.get("max_shading_ratio", 3.0),
+                       params.get("max_view_angle_deg", 90.0), params.get("relative", False),
+                       params.get("trim", 0.0),
                        progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
     occ = occ.view(bool)
     if not occ.any():

@@ -60,12 +60,14 @@ def _hull_distance(ijk, origin, vs, eq, out):
 
 @numba.njit(cache=True, nogil=True)
 def _eval_voxel(m, ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits, use_sil,
-                threshold, min_views, allcams, kept, colors, nvis, best, chroma, max_ratio):
+                threshold, min_views, allcams, kept, colors, nvis, best, chroma, max_ratio, centers,
+                relative, trim):
     X = origin[0] + ijk[m, 0] * vs
     Y = origin[1] + ijk[m, 1] * vs
     Z = origin[2] + ijk[m, 2] * vs
     nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size, images,
-                                   masks, bits, use_sil, best, chroma, max_ratio)
+                                   masks, bits, use_sil, best, chroma, max_ratio, centers, 0.0,
+                                   0.0, 0.0, -1.0, relative, trim)
     nvis[m] = max(nv, 0)
     if nv >= min_views and sd <= threshold:
         kept[m] = 1
@@ -86,7 +88,7 @@ def _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, 
 @numba.njit(cache=True, nogil=True)
 def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, size, images,
                   masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
-                  chroma, max_ratio):
+                  chroma, max_ratio, centers, relative, trim):
     """Layers l0 .. l1 - 1 one after the other, serially (small layers)."""
     for layer in range(l0, l1):
         a = starts[layer]
@@ -94,7 +96,7 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
         for q in range(a, b):
             _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks,
                         bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
-                        chroma, max_ratio)
+                        chroma, max_ratio, centers, relative, trim)
         for c in range(R.shape[0]):
             _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
@@ -102,14 +104,14 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _sweep_layer_parallel(layer, starts, order, ijk, origin, vs, R, t, intr, ortho, size,
                           images, masks, bits, use_sil, threshold, min_views, allcams, kept,
-                          colors, nvis, best, chroma, max_ratio):
+                          colors, nvis, best, chroma, max_ratio, centers, relative, trim):
     """One large layer: voxels in parallel, then the marks in parallel over cameras."""
     a = starts[layer]
     b = starts[layer + 1]
     for q in prange(a, b):
         _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits,
                     use_sil, threshold, min_views, allcams, kept, colors, nvis, best, chroma,
-                    max_ratio)
+                    max_ratio, centers, relative, trim)
     for c in prange(R.shape[0]):
         _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
@@ -121,7 +123,7 @@ PARALLEL_LAYER = 20000
 
 def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.06,
                  min_views=2, use_silhouettes=True, best_match=False, chroma=False,
-                 max_ratio=3.0, progress=None, cancelled=None):
+                 max_ratio=3.0, relative=False, trim=0.0, progress=None, cancelled=None):
     """Voxel colouring of a grid.
 
     Parameters
@@ -146,6 +148,12 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
         Variants of the colour test (see ``_photo.consistency``).
     max_ratio : float
         With ``chroma``: largest brightness ratio between cameras of a kept voxel.
+    relative : bool
+        ``threshold`` is a fraction of the voxel's mean brightness (see
+        ``_photo.consistency``).
+    trim : float
+        Share of a voxel's cameras left out of its colour test as outliers (see
+        ``_photo.consistency``).
 
     Returns
     -------
@@ -197,7 +205,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
     sizes = np.diff(starts)
     args = (starts, order, ijk, origin, vs, R, t, intr, ortho, size, views.images, views.masks,
             bits, bool(use_silhouettes), float(threshold), int(min_views), allcams, kept, cols,
-            nvis, bool(best_match), bool(chroma), float(max_ratio))
+            nvis, bool(best_match), bool(chroma), float(max_ratio),
+            np.ascontiguousarray(views.centers, np.float64), bool(relative), float(trim))
     layer = 0
     step = max(1, nl // 50)
     next_report = 0
@@ -273,6 +282,7 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
                                     params.get("best_match", True),
                                     params.get("shading_invariant", True),
                                     params.get("max_shading_ratio", 3.0),
+                                    params.get("relative", False), params.get("trim", 0.0),
                                     progress=subrange(progress, 0.05, 0.95), cancelled=cancelled)
     if not occ.any():
         raise InputError(f"{name}: no voxel is photo-consistent; raise threshold (now "

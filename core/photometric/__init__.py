@@ -8,6 +8,7 @@ Modules: :mod:`.lights` (lights as arrays, the image stack), :mod:`.lambertian`
 (least-squares photometric stereo, shadow trick, robust discard), :mod:`.calibration`
 (chrome and diffuse spheres), :mod:`.integrate` (Frankot-Chellappa, Poisson),
 :mod:`.example_based` (Hertzmann-Seitz), :mod:`.helmholtz` (Zickler-Belhumeur-Kriegman),
+:mod:`.normal_maps` (world / tangent-space normal-map images, baking onto a mesh's UVs),
 :mod:`.synthetic` (numpy renderings for tests), :mod:`.methods` (capture adapters).
 """
 
@@ -68,14 +69,16 @@ register(Method(
 register(Method(
     name="helmholtz", family="photometric", rigs=("helmholtz",), result="normals",
     params=(
-        Param("n_depths", int, 128, "depth samples along each reference ray", min=8, max=4096),
+        Param("n_depths", int, 256, "depth samples along each reference ray", min=8, max=4096),
         Param("near", float, 0.0, "nearest depth searched (metres; 0 = from the object's bounds)",
               min=0.0),
         Param("far", float, 0.0, "farthest depth searched (metres; 0 = from the object's bounds)",
               min=0.0),
         Param("depth_margin", float, 0.05, "bounds-derived range widened by this fraction",
               min=0.0, max=2.0),
-        Param("window", int, 0, "radius (pixels) of the box the rank cost is averaged over",
+        # a 3x3 box removes most isolated wrong minima (Cycles glossy sphere: mean depth error
+        # on well-seen pixels 1.7 -> 0.7 % of the range with 256 depths)
+        Param("window", int, 1, "radius (pixels) of the box the rank cost is averaged over",
               min=0, max=10),
         Param("min_pairs", int, 3, "pairs that must see a point", min=3, max=64),
         Param("max_cost", float, 0.0, "drop pixels whose sigma3/sigma2 exceeds this (0 = keep all)",

@@ -302,6 +302,20 @@ def helmholtz_stereo(cameras, images, pairs, mask, depth_range, n_depths=128, re
     return depth.reshape(h, w), normals.reshape(h, w, 3), costm.reshape(h, w)
 
 
+def pair_layout(n_cameras):
+    """The reciprocal pairs of a Helmholtz rig of ``n_cameras`` (the ``helmholtz`` rig and
+    :func:`core.photometric.synthetic.helmholtz_scene`): cameras ``(2p, 2p + 1)``, and every
+    camera with the reference (index 0), so that at least 3 pairs pass through it.
+
+    Returns
+    -------
+    list of (int, int)
+        Camera index pairs ``(a, b)`` with ``a < b``, sorted.
+    """
+    pairs = {(2 * p, 2 * p + 1) for p in range(n_cameras // 2)}
+    return sorted(pairs | {(0, i) for i in range(1, n_cameras)})
+
+
 def reciprocal_pairs(capture, tolerance=1e-4):
     """Reciprocal pairs of a Helmholtz capture.
 

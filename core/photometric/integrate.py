@@ -200,6 +200,8 @@ def solve_laplacian(A, b, py, px, mask, rtol=1e-9):
 def poisson_integrate(normals_cam, mask, camera, perspective=None):
     """Least-squares integration of camera-frame normals on the mask.
 
+    The system of :func:`poisson_system` solved by :func:`solve_laplacian`.
+
     Parameters
     ----------
     normals_cam : (H, W, 3) float
@@ -215,6 +217,31 @@ def poisson_integrate(normals_cam, mask, camera, perspective=None):
     depth : (H, W) float64
         Orthographic: camera z up to an offset. Perspective: ``log z`` up to an offset.
         NaN outside the mask.
+    """
+    A, rvec, pix = poisson_system(normals_cam, mask, camera, perspective)
+    h, w = np.shape(mask)
+    py, px = np.divmod(pix, w)
+    x = solve_laplacian(A, rvec, py, px, np.asarray(mask, bool))
+    out = np.full(h * w, np.nan)
+    out[pix] = x
+    return out.reshape(h, w)
+
+
+def poisson_system(normals_cam, mask, camera, perspective=None):
+    """The normal equations of the least-squares integration (see the module docstring).
+
+    Parameters
+    ----------
+    normals_cam, mask, camera, perspective
+        As :func:`poisson_integrate`.
+
+    Returns
+    -------
+    A : (N, N) scipy.sparse.csr_matrix
+        The weighted graph Laplacian of the mask's N pixels (regularised: SPD).
+    rhs : (N,) float64
+    pixels : (N,) int64
+        Flat (row-major) index of each unknown's pixel.
     """
     import scipy.sparse as sp
 
@@ -267,11 +294,7 @@ def poisson_integrate(normals_cam, mask, camera, perspective=None):
     vals = np.concatenate([-w2, -w2, diag + eps])
     A = sp.csr_matrix((vals, (rows, cols)), shape=(npx, npx))
     rvec = np.bincount(cb, w2 * rhs, npx) - np.bincount(ca, w2 * rhs, npx)
-    py, px = np.divmod(pix, w)
-    x = solve_laplacian(A, rvec, py, px, mask)
-    out = np.full(h * w, np.nan)
-    out[pix] = x
-    return out.reshape(h, w)
+    return A, rvec, pix
 
 
 def frankot_chellappa(p, q):

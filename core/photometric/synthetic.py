@@ -23,6 +23,7 @@ import numpy as np
 
 from ..camera import Camera, intrinsics, look_at
 from ..capture import Capture
+from .helmholtz import pair_layout
 from .lights import LightArrays, POINT
 
 # --- geometry ---------------------------------------------------------------------------
@@ -460,9 +461,7 @@ def helmholtz_scene(size=96, n_pairs=3, radius=1.0, distance=6.0, spread_deg=18.
     power = 4 * np.pi * (distance - radius) ** 2 * 3.0
     lights = LightArrays.points([c.center for c in cams], power)
     lights.names = [f"light_{n}" for n in names]
-    pairs = [(2 * p, 2 * p + 1) for p in range(n_pairs)]
-    # every camera pairs with the reference too, which gives >= 3 pairs through the reference
-    pairs = sorted(set(pairs) | {(0, i) for i in range(1, n_cams)})
+    pairs = pair_layout(n_cams)
     arrays, frames, gt = {}, [], {}
     gbuf = {}
     for ci, cam in enumerate(cams):

@@ -1,7 +1,8 @@
 """Structure from motion: feature tracking, factorization, bundle adjustment.
 
 Steps, one module each: ``tracking`` (Shi-Tomasi corners + pyramidal KLT with a
-forward-backward check), ``factorization`` (Tomasi-Kanade with metric constraints and missing
+forward-backward check), ``matching`` (SIFT re-identification joining and verifying the tracks
+by the epipolar geometry), ``factorization`` (Tomasi-Kanade with metric constraints and missing
 data; Sturm-Triggs projective factorization), ``incremental`` (essential matrix, PnP,
 triangulation), ``bundle`` (Levenberg-Marquardt with the Schur complement in numba),
 ``geometry`` (rotations, triangulation, Umeyama alignment), ``colmap`` (text model export).
@@ -21,6 +22,11 @@ _TRACKING = (
           "misses its start by more than this (pixels)", min=0.01, max=20.0),
     Param("min_track_length", int, 3, "tracks seen in fewer frames are dropped", min=2,
           max=1000),
+    Param("presmooth_px", float, 1.0, "Gaussian blur of the frames before tracking (pixels; "
+          "removes render noise and aliasing of fine texture); 0 = none", min=0.0, max=10.0),
+    Param("reidentify", bool, True, "join, verify and extend the KLT tracks by SIFT matching "
+          "between near frames and key frames all around the sequence, checked by the "
+          "epipolar geometry (RANSAC); needed when the frames are far apart (large steps)"),
     Param("focal_px", float, 0.0, "focal length guess (pixels) when the rig's intrinsics are "
           "not known; 0 = 1.2 x the larger image side", min=0.0, max=1e6),
 )

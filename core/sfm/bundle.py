@@ -304,6 +304,28 @@ def _back_substitute(dc, gp, W, Vinv, cols, pt_ptr):
 
 
 @numba.njit(cache=True, nogil=True)
+def _cholesky_solve(L, b):
+    """x with ``L L^T x = b`` for a lower-triangular L (forward then back substitution).
+
+    In numba rather than ``np.linalg.solve``: LAPACK's general solver on a small system costs
+    a multi-threaded BLAS call whose threads contend badly on a loaded machine."""
+    n = len(b)
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
 def _apply_rotations(Rs, dw):
     out = np.empty_like(Rs)
     for i in range(len(Rs)):
@@ -444,7 +466,7 @@ def bundle_adjust(Rs, ts, points, cam_idx, pt_idx, obs, K, dist=None, refine_foc
             S, rhs, Vinv, Dc, Dp = _schur(U, gc, V, gp, W, cols, pt_ptr, lam, 1e-6, 1e32)
             try:
                 L = np.linalg.cholesky(S)
-                dc = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+                dc = _cholesky_solve(L, rhs)
             except np.linalg.LinAlgError:
                 lam *= nu
                 nu *= 2.0

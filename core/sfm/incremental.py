@@ -97,7 +97,7 @@ def _check_points(K, Rs, ts, X, uv, vis, min_angle_deg, max_err_px):
 
 
 def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max_err_px=4.0,
-                               ba_every=10, huber_px=1.0, progress=None, cancelled=None):
+                               ba_every=3, huber_px=1.0, progress=None, cancelled=None):
     """Cameras and points from a track matrix, one view at a time.
 
     Parameters
@@ -113,7 +113,8 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
     max_err_px : float
         Largest reprojection error a triangulated track may have in any view (pixels).
     ba_every : int
-        Run a short bundle adjustment after this many newly placed frames.
+        Run a short bundle adjustment after this many newly placed frames (and after each of
+        the first few, see :func:`grow_reconstruction`).
 
     Returns
     -------
@@ -166,7 +167,8 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
 
 def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
                         max_err_px=4.0, ba_every=10, huber_px=1.0, progress=None,
-                        cancelled=None):
+                        cancelled=None, min_inliers=10, min_inlier_ratio=0.3,
+                        early_ba_frames=6):
     """Place further frames by PnP and triangulate new tracks (arrays updated in place).
 
     Parameters
@@ -178,7 +180,11 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
     order : sequence of int, optional
         Frames to try, in order (default: outwards from the placed frames, forwards first).
     ba_every : int
-        A short bundle adjustment after this many newly placed frames (0 = never).
+        A short bundle adjustment after this many newly placed frames (0 = never), and after
+        each frame while no more than ``early_ba_frames`` are placed.
+    min_inliers, min_inlier_ratio : int, float
+        A PnP pose is accepted when this many of the frame's known points, and this fraction of
+        them, agree with it.
 
     Returns
     -------
@@ -193,32 +199,64 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
     if not np.isfinite(X[:, 0]).any():
         _triangulate_new(K, Rs, ts, placed, uv, vis, X, min_angle_deg, max_err_px)
     since_ba = 0
-    for n, f in enumerate(order):                  # loop over cameras
+    order = list(order)
+    failed = set()
+    while True:                                    # loop over cameras
         check_cancelled(cancelled)
+        f = _next_frame(order, placed, failed, vis, X)
+        if f is None:
+            break
         known = vis[f] & np.isfinite(X[:, 0])
-        if placed[f] or known.sum() < 6:
-            continue
+        failed.add(f)                              # until a later frame adds points
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
             X[known].astype(np.float64), uv[f, known].astype(np.float64), K, None,
             reprojectionError=float(max_err_px), iterationsCount=200, confidence=0.999,
             flags=cv2.SOLVEPNP_EPNP)
-        if not ok or inliers is None or len(inliers) < 6:
+        # a pose that few of the known points support may come from chance matches
+        if not ok or inliers is None or len(inliers) < max(min_inliers,
+                                                           min_inlier_ratio * known.sum()):
             continue
         idx = np.nonzero(known)[0][inliers.ravel()]
         rvec, tvec = cv2.solvePnPRefineLM(X[idx], uv[f, idx], K, None, rvec, tvec)
         Rs[f] = cv2.Rodrigues(rvec)[0]
         ts[f] = tvec.ravel()
         placed[f] = True
+        failed.clear()
         _triangulate_new(K, Rs, ts, placed, uv, vis, X, min_angle_deg, max_err_px)
         since_ba += 1
-        if ba_every and since_ba >= ba_every:
+        # two-view poses of a narrow field of view confuse rotation with translation (by
+        # degrees): adjust after each of the first frames, then every ba_every frames
+        if ba_every and (since_ba >= ba_every or placed.sum() <= early_ba_frames):
             since_ba = 0
             _local_bundle(K, Rs, ts, X, uv, vis, placed, huber_px)
-        report(progress, (n + 1) / max(1, len(order)), f"placed {int(placed.sum())}/{F} frames")
+        report(progress, placed.sum() / F, f"placed {int(placed.sum())}/{F} frames")
     if placed.sum() < 3:
         raise InputError("fewer than 3 frames could be placed; the tracks are too short or "
                          "the motion too small")
     return placed
+
+
+def _next_frame(order, placed, failed, vis, X, min_points=6):
+    """The frame of ``order`` to place next, or None when no frame sees ``min_points``
+    triangulated points.
+
+    Neighbours in the sequence of placed frames come first, the one seeing the most
+    triangulated points (ties: the earlier in ``order``); other frames only when no neighbour
+    can be placed. Points seen again from far along the sequence (the ground seen from the other
+    side, say) then constrain the adjustment without being the sole support of a pose, where a
+    few nearly coplanar points leave PnP a mirrored twin. Frames that failed since the last
+    success are skipped."""
+    cand = np.array([f for f in order if not placed[f] and f not in failed], dtype=np.int64)
+    if not len(cand):
+        return None
+    counts = (vis[cand] & np.isfinite(X[:, 0])[None]).sum(axis=1)
+    F = len(placed)
+    near = placed[np.clip(cand - 1, 0, F - 1)] | placed[np.clip(cand + 1, 0, F - 1)]
+    for pool in (near & (counts >= min_points), counts >= min_points):
+        if pool.any():
+            best = int(np.argmax(np.where(pool, counts, -1)))
+            return int(cand[best])
+    return None
 
 
 def _local_bundle(K, Rs, ts, X, uv, vis, placed, huber_px, iterations=5):

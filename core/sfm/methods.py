@@ -20,7 +20,8 @@ from .factorization import (affine_factorization, affine_to_metric, largest_comp
                             necker_reverse, projective_to_metric, sturm_triggs)
 from .geometry import pose_errors, similarity_to_truth, transform_cameras
 from .incremental import grow_reconstruction, incremental_reconstruction
-from .tracking import filter_tracks, track_features
+from .matching import link_tracks
+from .tracking import filter_tracks, presmooth, track_features
 
 
 # --------------------------------------------------------------------------------------------
@@ -53,10 +54,20 @@ def _initial_K(cam, known, focal_guess):
     return intrinsics(cam.width, cam.height, f)
 
 
-def _track(capture, params, progress, cancelled):
-    images = [capture.image(i, gray=True) for i in range(len(capture.frames))]
+def _track(capture, params, progress, cancelled, K=None):
+    """KLT tracks, joined and verified by SIFT matching unless ``reidentify`` is off.
+
+    ``K`` (known intrinsics) selects the essential-matrix check; None the fundamental matrix."""
+    images = presmooth([capture.image(i, gray=True) for i in range(len(capture.frames))],
+                       params.get("presmooth_px", 0.0))
+    link = bool(params.get("reidentify", True))
     tr = track_features(images, max_corners=params["max_corners"], quality=params["quality"],
-                        fb_max_px=params["fb_max_px"], progress=progress, cancelled=cancelled)
+                        fb_max_px=params["fb_max_px"],
+                        progress=subrange(progress, 0.0, 0.5 if link else 1.0),
+                        cancelled=cancelled)
+    if link:
+        tr = link_tracks(tr, images, K, progress=subrange(progress, 0.5, 1.0),
+                         cancelled=cancelled)
     tr = filter_tracks(tr, params["min_track_length"])
     if tr.uv.shape[1] < 8:
         raise InputError(f"only {tr.uv.shape[1]} tracks last {params['min_track_length']} "
@@ -276,7 +287,8 @@ def _track_extras(tr):
         "tracks": int(st["tracks"]), "mean_length": st["mean_length"],
         "median_length": st["median_length"], "lengths": st["lengths"].tolist(),
         "alive": st["alive"].tolist(), "born": st["born"].tolist(),
-        "died": st["died"].tolist()}}
+        "died": st["died"].tolist(),
+        **{k: st[k] for k in ("klt", "links", "joined", "klt_steps_rejected") if k in st}}}
 
 
 # --------------------------------------------------------------------------------------------
@@ -287,9 +299,10 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     """Track, factorize (Tomasi-Kanade with metric constraints), align to the truth."""
     cams = _sequence(capture)
     ortho, known = _camera_model(capture, cams)
-    tr = _track(capture, params, subrange(progress, 0.0, 0.7), cancelled)
-    check_cancelled(cancelled)
     K = _initial_K(cams[0], known, params["focal_px"])
+    tr = _track(capture, params, subrange(progress, 0.0, 0.7), cancelled,
+                K if known and not ortho else None)
+    check_cancelled(cancelled)
     if params["camera_model"] == "perspective":
         if ortho:
             raise InputError("the perspective (Sturm-Triggs) factorization needs a perspective "
@@ -356,8 +369,8 @@ def run_bundle_adjustment(capture, params, progress=None, cancelled=None):
     if ortho:
         raise InputError("bundle_adjustment models perspective cameras; for the orthographic "
                          "orbit use the factorization method")
-    tr = _track(capture, params, subrange(progress, 0.0, 0.5), cancelled)
     K = _initial_K(cams[0], known, params["focal_px"])
+    tr = _track(capture, params, subrange(progress, 0.0, 0.5), cancelled, K if known else None)
     refine_focal = bool(params["refine_focal"]) or not known
     if params["init"] == "factorization":
         cands, placed, _ = factorization_cameras(tr.uv, K, False)

@@ -56,6 +56,29 @@ def to_uint8(image):
     return (img * 255.0 + 0.5).astype(np.uint8)
 
 
+def presmooth(images, sigma_px=1.0):
+    """Gaussian-smoothed copies of the frames (float32), or the frames as they are if sigma is 0.
+
+    Renders with few samples per pixel carry white noise, and fine texture aliases at small
+    image sizes; both make corners jitter and descriptors differ between frames. A blur of
+    about one pixel removes most of it.
+
+    Parameters
+    ----------
+    images : sequence of (H, W) arrays
+    sigma_px : float
+        Standard deviation of the Gaussian (pixels).
+
+    Returns
+    -------
+    list of (H, W) float32 arrays
+    """
+    if sigma_px <= 0:
+        return list(images)
+    return [cv2.GaussianBlur(np.asarray(im, np.float32), (0, 0), float(sigma_px))
+            for im in images]
+
+
 def track_features(images, max_corners=800, quality=0.005, min_distance=7, window=21,
                    levels=3, fb_max_px=0.7, reseed_fraction=0.8, mask=None, progress=None,
                    cancelled=None):

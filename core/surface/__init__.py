@@ -13,7 +13,8 @@ One module per step:
   :func:`boundary_loops`;
 - :mod:`.texture` -- :func:`uv_atlas` (xatlas), :func:`bake_texture` (z-buffer visibility,
   view-angle weights, seam padding), :func:`render_textured`;
-- :mod:`.fuse` -- :func:`fuse` (``scan --fuse``), :func:`align_files` (``scanlab align``),
+- :mod:`.fuse` -- :func:`fuse` (``scan --fuse``), :func:`fuse_scans` (the fused / textured
+  model of scans with its accuracy), :func:`align_files` (``scanlab align``),
   :func:`mesh_file` (``scanlab mesh``).
 
 These are steps applied to results, not capture methods, so nothing is registered in
@@ -22,10 +23,11 @@ These are steps applied to results, not capture methods, so nothing is registere
 
 from ._common import estimate_normals, signed_volume, vertex_normals
 from .clean import CleanReport, boundary_loops, clean_mesh, face_components
-from .fuse import FUSE_METHODS, align_files, fuse, mesh_file
+from .fuse import FUSE_METHODS, align_files, colour_views, fuse, fuse_scans, mesh_file, surface_mesh
 from .icp import Alignment, GlobalAlignment, align_pairs_global, icp
 from .poisson import poisson_reconstruct
-from .texture import bake_texture, rasterize, render_textured, sample_texture, uv_atlas
+from .texture import (bake_texture, rasterize, render_textured, sample_texture, uv_atlas,
+                      write_textured)
 from .tsdf import extract_mesh, tsdf_from_points, tsdf_fuse
 
 __all__ = [
@@ -34,6 +36,8 @@ __all__ = [
     "poisson_reconstruct",
     "clean_mesh", "boundary_loops", "face_components", "CleanReport",
     "uv_atlas", "bake_texture", "render_textured", "rasterize", "sample_texture",
-    "fuse", "align_files", "mesh_file", "FUSE_METHODS",
+    "write_textured",
+    "fuse", "fuse_scans", "colour_views", "surface_mesh", "align_files", "mesh_file",
+    "FUSE_METHODS",
     "estimate_normals", "vertex_normals", "signed_volume",
 ]

@@ -9,6 +9,16 @@ robust standard deviations) and weights the rest with Tukey's biweight, then sol
 - point-to-plane: ``min sum w (n_q . (R p + t - q))^2`` linearised in a small rotation,
   a 6x6 normal system, the rotation recovered exactly by Rodrigues' formula.
 
+Point-to-point pairs each source point with the closest point of the target *surface*
+(Besl and McKay's closest point on a shape), approximated by the foot of the perpendicular on
+the tangent plane of the nearest target sample (``closest="surface"``; ``"sample"`` pairs with
+the nearest sample itself). Pairs whose target sample lies on the target's boundary are
+rejected (Turk and Levoy 1994): without that, the part of the source outside the overlap drags
+it along the surface. Point-to-point converges only linearly along directions in which the
+surface slides over itself, so its fixed-point iteration is sped up by Anderson acceleration on
+the pose (as in Zhang, Yao and Deng 2021, "Fast and robust iterative closest point"), an
+accelerated pose kept only when it lowers the weighted mean squared distance.
+
 Coarse to fine: the first levels use random subsets of the source (1/16, 1/4, ...), the last
 all of it. Global relaxation: pairwise alignments give virtual correspondences
 ``(p in scan i, T_ij p in scan j)``; the absolute poses minimise ``sum |P_i p - P_j q|^2`` over
@@ -24,8 +34,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..progress import check_cancelled, report
-from ._common import (as_normals, as_points, diagonal, estimate_normals, kdtree, rigid,
-                      rodrigues)
+from ._common import (_covariances, as_normals, as_points, diagonal, estimate_normals, kdtree,
+                      rigid, rodrigues)
 
 METHODS = ("point_to_plane", "point_to_point")
 
@@ -127,9 +137,130 @@ def _weights(d, trim, robust):
     return keep, w, sigma
 
 
+def _rotation_vector(R):
+    """Rotation vector (radians) of a 3x3 rotation matrix (the inverse of ``rodrigues``)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _pose_vector(T):
+    return np.concatenate([_rotation_vector(T[:3, :3]), T[:3, 3]])
+
+
+def _pose_matrix(x):
+    return rigid(rodrigues(x[:3]), x[3:])
+
+
+def _target_features(tgt, tree, k_normals, need_normals):
+    """PCA normals (when ``need_normals``) and boundary flags of the target samples.
+
+    A sample is on the boundary when the centroid of its 16 nearest neighbours lies further
+    from it than a quarter of the neighbourhood radius (inside a surface the neighbours
+    surround the sample; at an edge of a partial scan they lie to one side).
+    """
+    k = int(min(len(tgt), max(16, k_normals)))
+    dist, idx = tree.query(tgt, k=k, workers=-1)
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    kb = min(k, 16)
+    shift = np.linalg.norm(tgt[idx[:, :kb]].mean(axis=1) - tgt, axis=1)
+    boundary = shift > 0.25 * np.maximum(dist[:, kb - 1], 1e-300)
+    nrm = None
+    if need_normals:
+        kn = int(max(3, min(k_normals, k)))
+        cov = _covariances(tgt, np.ascontiguousarray(idx[:, :kn]))
+        nrm = np.ascontiguousarray(np.linalg.eigh(cov)[1][:, :, 0])
+    return nrm, boundary
+
+
+def _pairs(p, tree, tgt, nrm, boundary, gate, trim, robust, closest):
+    """Pairs of the moved source points ``p``: source indices, partner points, weights, the
+    robust sigma of the inliers' distances to their nearest samples and the weighted mean
+    squared distance to the partners."""
+    d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
+    ok = np.isfinite(d)
+    if boundary is not None:
+        ok[ok] &= ~boundary[j[ok]]
+    idx = np.flatnonzero(ok)
+    if len(idx) < 6:
+        raise InputError("icp: fewer than 6 point pairs within max_distance; the clouds "
+                         "do not overlap or max_distance is too small")
+    q = tgt[j[idx]]
+    dd = d[idx]
+    if closest == "surface":
+        n = nrm[j[idx]]
+        q = p[idx] - n * np.einsum("ij,ij->i", p[idx] - q, n)[:, None]
+        dd = np.linalg.norm(p[idx] - q, axis=1)
+    keep, w, _ = _weights(dd, trim, robust)
+    # the query gate must follow the distances to the samples, not to the tangent planes
+    sigma = 1.4826 * float(np.median(d[idx][keep])) if keep.any() else 0.0
+    if keep.sum() < 6:
+        raise InputError("icp: fewer than 6 inlier pairs; the clouds barely overlap")
+    w = w[keep]
+    energy = float(np.sum(w * dd[keep] ** 2) / max(np.sum(w), 1e-300))
+    return idx[keep], q[keep], w, sigma, energy
+
+
+def _point_to_point_level(p_all, T, tree, tgt, nrm, boundary, gate, max_distance, trim, robust,
+                          closest, max_iterations, tolerance, diag, history, cancelled):
+    """One coarse-to-fine level of point-to-point ICP: the map ``x -> Kabsch(pairs(x))`` on
+    the pose vector (rotation vector, translation), iterated with Anderson acceleration."""
+    scale = np.array([1.0, 1.0, 1.0, 2.0 / diag, 2.0 / diag, 2.0 / diag])
+    state = {"gate": gate}
+
+    def step(x, trial=False):
+        Tx = _pose_matrix(x)
+        p = p_all @ Tx[:3, :3].T + Tx[:3, 3]
+        try:
+            idx, q, w, sigma, energy = _pairs(p, tree, tgt, nrm, boundary, state["gate"], trim,
+                                              robust, closest)
+        except InputError:
+            if trial:  # an extrapolated pose that leaves the overlap is simply not taken
+                return None, np.inf, 0.0
+            raise
+        # Kabsch from the original source points gives the new absolute pose directly
+        return _pose_vector(_step_point_to_point(p_all[idx], q, w)), energy, sigma
+
+    def regate(sigma):
+        if max_distance is None and sigma > 0:
+            state["gate"] = 3.0 * 4.685 * sigma
+
+    x = _pose_vector(T)
+    gx, energy, sigma = step(x)
+    regate(sigma)
+    gs, fs = [], []
+    its = 0
+    for _ in range(int(max_iterations)):
+        check_cancelled(cancelled)
+        its += 1
+        Tg, Tx = _pose_matrix(gx), _pose_matrix(x)
+        moved = np.abs(p_all @ (Tg[:3, :3] - Tx[:3, :3]).T + (Tg[:3, 3] - Tx[:3, 3])).max()
+        if moved < tolerance * diag:
+            x = gx
+            break
+        gs.append(gx)
+        fs.append((gx - x) * scale)
+        gs, fs = gs[-(history + 1):], fs[-(history + 1):]
+        if len(fs) > 1:
+            dF = np.diff(np.array(fs), axis=0).T
+            dG = np.diff(np.array(gs), axis=0).T
+            gamma = np.linalg.lstsq(dF, fs[-1], rcond=None)[0]
+            xa = gx - dG @ gamma
+            ga, ea, sa = step(xa, trial=True)
+            if ea < energy:
+                x, gx, energy = xa, ga, ea
+                regate(sa)
+                continue
+            gs, fs = [gx], [fs[-1]]  # the extrapolation overshot: restart the history
+        x = gx
+        gx, energy, sigma = step(x)
+        regate(sigma)
+    return _pose_matrix(x), state["gate"], its
+
+
 def icp(source, target, *, init=None, method="point_to_plane", max_distance=None, trim=0.9,
-        robust="tukey", levels=3, max_iterations=30, tolerance=1e-9, target_normals=None,
-        k_normals=12, seed=0, progress=None, cancelled=None):
+        robust="tukey", levels=3, max_iterations=None, tolerance=1e-9, target_normals=None,
+        k_normals=12, closest="surface", reject_boundary=True, history=5, seed=0,
+        progress=None, cancelled=None):
     """Align ``source`` onto ``target`` by iterative closest points.
 
     Parameters
@@ -149,14 +280,22 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         Weight function of the residuals.
     levels : int
         Coarse-to-fine levels; level ``l`` of ``L`` uses ``1 / 4**(L - 1 - l)`` of the source.
-    max_iterations : int
-        Iterations per level.
+    max_iterations : int, optional
+        Iterations per level (default 30 for point-to-plane, 100 for point-to-point).
     tolerance : float
         A level ends when an update moves the points by less than ``tolerance`` times the
         target's bounding-box diagonal.
     target_normals : (M, 3) array, optional
-        Target normals (point-to-plane); estimated by PCA of ``k_normals`` neighbours when
-        missing.
+        Target normals (point-to-plane, and point-to-point with ``closest="surface"``);
+        estimated by PCA of ``k_normals`` neighbours when missing.
+    closest : {"surface", "sample"}
+        Point-to-point partner: the closest point on the target's tangent plane at the
+        nearest sample, or the nearest sample itself.
+    reject_boundary : bool
+        Point-to-point: drop pairs whose target sample lies on the target's boundary (partial
+        overlaps).
+    history : int
+        Poses remembered by the Anderson acceleration of point-to-point (0 = plain ICP).
     seed : int
         Seed of the subsampling.
 
@@ -171,6 +310,10 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         raise InputError(f"icp: robust {robust!r} is not tukey, huber or none")
     if not 0.05 <= float(trim) <= 1.0:
         raise InputError(f"icp: trim = {trim} must lie in [0.05, 1]")
+    if closest not in ("surface", "sample"):
+        raise InputError(f"icp: closest {closest!r} is not surface or sample")
+    if max_iterations is None:
+        max_iterations = 30 if method == "point_to_plane" else 100
     if target_normals is None and getattr(target, "normals", None) is not None:
         target_normals = target.normals
     src = as_points(source, "icp source", min_count=6)
@@ -180,11 +323,17 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         raise InputError("icp: init must be a finite 4x4 matrix")
     diag = max(diagonal(tgt), 1e-300)
     tree = kdtree(tgt)
+    nrm = None if target_normals is None else \
+        as_normals(target_normals, len(tgt), "icp target normals")
+    boundary = None
     if method == "point_to_plane":
-        if target_normals is None:
+        if nrm is None:
             nrm = estimate_normals(tgt, k=k_normals, orient="none", tree=tree)
-        else:
-            nrm = as_normals(target_normals, len(tgt), "icp target normals")
+    elif reject_boundary or (closest == "surface" and nrm is None):
+        est, boundary = _target_features(tgt, tree, k_normals,
+                                         closest == "surface" and nrm is None)
+        nrm = est if nrm is None else nrm
+        boundary = boundary if reject_boundary else None
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(src))
     levels = max(1, int(levels))
@@ -193,6 +342,13 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
     for level in range(levels):
         m = max(min(len(src), 2000), len(src) // 4 ** (levels - 1 - level))
         p_all = src[np.sort(order[:m])]
+        if method == "point_to_point":
+            T, gate, n_its = _point_to_point_level(
+                p_all, T, tree, tgt, nrm, boundary, gate, max_distance, trim, robust, closest,
+                max_iterations, tolerance, diag, int(history), cancelled)
+            its += n_its
+            report(progress, (level + 1) / levels, f"icp level {level + 1}/{levels}")
+            continue
         for it in range(int(max_iterations)):
             check_cancelled(cancelled)
             p = p_all @ T[:3, :3].T + T[:3, 3]

@@ -397,3 +397,54 @@ def render_textured(mesh, texture, camera):
     img = np.zeros((camera.height, camera.width, 3), np.float32)
     img[mask] = sample_texture(texture, uv)
     return img, mask
+
+
+def write_textured(folder, mesh, texture=None, stem="mesh"):
+    """Write a (textured) mesh next to a scan's other outputs.
+
+    Files: ``<stem>.ply`` (binary PLY; per-vertex ``s, t`` texture coordinates, which
+    Blender's PLY importer reads as UVs, and the per-vertex attributes such as ``weight`` or
+    ``density``); with a texture also ``<stem>_texture.png`` (8-bit sRGB), ``<stem>.obj`` and
+    ``<stem>.mtl`` (Wavefront, ``map_Kd`` the PNG). Coordinates are Blender world metres, Z
+    up, in both files: import the OBJ with "Up: Z, Forward: Y" to keep them.
+
+    Parameters
+    ----------
+    folder : str
+    mesh : Mesh
+        With attributes ``s``, ``t`` when ``texture`` is given.
+    texture : (T_h, T_w, 3) float array, optional
+        Linear colour.
+
+    Returns
+    -------
+    list of str
+        Names written.
+    """
+    import io
+    import os
+
+    from ..io.atomic import atomic_write_bytes
+    from ..io.images import write_png
+    names = [f"{stem}.ply"]
+    mesh.save(os.path.join(folder, names[0]))
+    if texture is None:
+        return names
+    st = _uv_of(mesh)
+    png, mtl, obj = f"{stem}_texture.png", f"{stem}.mtl", f"{stem}.obj"
+    write_png(os.path.join(folder, png), np.clip(texture, 0.0, 1.0), srgb=True)
+    atomic_write_bytes(os.path.join(folder, mtl), (
+        f"# ScanLab baked texture\nnewmtl scanlab_texture\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\n"
+        f"illum 1\nmap_Kd {png}\n").encode())
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64) + 1
+    rows = [f"# ScanLab textured mesh: Blender world metres, Z up; {len(v)} vertices, "
+            f"{len(f)} faces", f"mtllib {mtl}", "o scanlab_mesh"]
+    buf = io.StringIO()
+    buf.write("\n".join(rows) + "\n")
+    np.savetxt(buf, v, fmt="v %.7g %.7g %.7g")
+    np.savetxt(buf, st, fmt="vt %.7g %.7g")
+    buf.write("usemtl scanlab_texture\ns 1\n")
+    np.savetxt(buf, np.repeat(f, 2, axis=1), fmt="f %d/%d %d/%d %d/%d")
+    atomic_write_bytes(os.path.join(folder, obj), buf.getvalue().encode())
+    return names + [png, obj, mtl]

@@ -34,10 +34,12 @@ def _capture(tmp_path_factory, kind, **settings):
     root = rigs.add_rig(kind, target, **settings)
     out = str(tmp_path_factory.mktemp(kind) / "capture")
     before = {o.name: np.array(o.matrix_world) for o in root.children_recursive}
+    rest = np.array(target.matrix_world)
     folder = capture_rig(root, out)
     bpy.context.view_layer.update()
     moved = [n for n, m in before.items()
              if not np.allclose(np.array(bpy.data.objects[n].matrix_world), m, atol=1e-5)]
+    target_moved = not np.allclose(np.array(target.matrix_world), rest, atol=1e-6)
     bvh = BVHTree.FromObject(target, bpy.context.evaluated_depsgraph_get())
     Mi = np.linalg.inv(np.array(target.matrix_world))
 
@@ -47,6 +49,7 @@ def _capture(tmp_path_factory, kind, **settings):
 
     cap = Capture.load(folder)
     return {"capture": cap, "root": root, "target": target, "acc90": acc90, "moved": moved,
+            "target_moved": target_moved,
             "rel": lambda pts: acc90(pts) / cap.diagonal}
 
 
@@ -143,15 +146,78 @@ def test_spacetime(tmp_path_factory):
     assert t["rel"](r.to_points().points) < 0.05
 
 
-def test_shadow(tmp_path_factory):
-    t = _capture(tmp_path_factory, "shadow", samples=8, steps=30, resolution_x=80,
-                 resolution_y=60)
-    cap, root = t["capture"], t["root"]
+@pytest.fixture(scope="module")
+def shadow(tmp_path_factory):
+    # 100 stick positions over the object: a shadow-time error of a fraction of a frame is a
+    # fraction of the stick's step on the object; 4 samples are enough (the entry ramp spans
+    # a few frames, the time noise is a few hundredths of a frame)
+    return _capture(tmp_path_factory, "shadow", samples=4, steps=100, resolution_x=160,
+                    resolution_y=120)
+
+
+def test_shadow_capture(shadow):
+    cap, root = shadow["capture"], shadow["root"]
     stick = next(o for o in root.children if o.get("scanlab_name") == "stick")
-    assert not stick.visible_camera and len(cap.frames) == 30
+    assert not stick.visible_camera and len(cap.frames) == 100
     assert cap.lights[0]["type"] == "point" and set(reference_planes(cap)) == {"desk", "wall"}
-    assert t["moved"] == []  # the stick is back where the rig put it
+    assert shadow["moved"] == []  # the stick is back where the rig put it
+    # the sweep is spent on the object: its pixels enter the shadow over most of the frames
     m = registry.get("shadow_scan")
     pc = m.run(cap, m.resolve())
-    assert len(pc) > 100
-    assert np.isfinite(pc.extras["planes"][:, 0]).sum() > 10
+    ts = pc.extras["shadow_time"][cap.gt("camera", "mask")]
+    ts = ts[np.isfinite(ts)]
+    assert np.ptp(np.quantile(ts, [0.01, 0.99])) > 0.7 * len(cap.frames)
+
+
+def test_shadow_scan_accuracy(shadow):
+    """The issue's number: 90 % of the points within 0.3 % of the diagonal (exact distance to
+    the mesh); measured 0.27-0.28 % (lamp) at 160x120, 100 steps."""
+    cap = shadow["capture"]
+    m = registry.get("shadow_scan")
+    lamp = m.run(cap, m.resolve())
+    assert len(lamp) > 0.6 * cap.gt("camera", "mask").sum()
+    assert shadow["rel"](lamp.points) < 0.003
+    assert np.isfinite(lamp.extras["planes"][:, 0]).sum() > 80
+    two = m.run(cap, m.resolve({"planes": "two_planes"}))
+    assert len(two) > 0.5 * cap.gt("camera", "mask").sum()
+    assert shadow["rel"](two.points) < 0.004
+    # the shadow time of Bouguet-Perona without the masks and the local lit level is worse
+    plain = m.run(cap, m.resolve({"min_relative_contrast": 0.0, "min_contrast": 0.05,
+                                  "max_entry_factor": 0.0, "local_frames": 0}))
+    assert shadow["rel"](plain.points) > shadow["rel"](lamp.points)
+
+
+def test_laser_turntable_merge(tmp_path_factory):
+    """Four turntable positions merged into one cloud cover over 90 % of the visible surface
+    (the samples that face the camera and the laser at some position) within 1 % of the
+    diagonal; one position alone covers about a third."""
+    t = _capture(tmp_path_factory, "laser_sheet", samples=8, steps=40, positions=4,
+                 resolution_x=96, resolution_y=72)
+    cap = t["capture"]
+    assert len(cap.frames) == 160 and t["moved"] == []
+    assert t["target_moved"] is False  # the object is back in its rest pose
+    poses = {f["position"]: np.asarray(f["object_transform"]) for f in cap.frames}
+    assert sorted(poses) == [0, 1, 2, 3] and np.allclose(poses[0], np.eye(4))
+    m = registry.get("laser")
+    pc = m.run(cap, m.resolve())
+    assert pc.extras["positions"] == 4 and pc.normals is not None
+    assert t["rel"](pc.points) < 0.01
+    from scipy.spatial import cKDTree
+    S = cap.surface_points()
+    lo, hi = cap.bounds
+    c = (lo + hi) / 2
+    n = (S - c) / np.linalg.norm(S - c, axis=1, keepdims=True)  # the sphere asset's normals
+    cam, laser_at = cap.camera().center, np.asarray(cap.frames[0]["laser_origin"])
+    visible = np.zeros(len(S), bool)
+    for T in poses.values():
+        X, N = S @ T[:3, :3].T + T[:3, 3], n @ T[:3, :3].T
+        faces = [np.sum(N * (e - X), 1) / np.linalg.norm(e - X, axis=1) > 0.2
+                 for e in (cam, laser_at)]
+        visible |= faces[0] & faces[1]
+    near = cKDTree(pc.points).query(S[visible])[0] <= 0.01 * cap.diagonal
+    assert near.mean() > 0.9
+    one = pc.points[pc.attributes["position"] == 0]
+    assert np.mean(cKDTree(one).query(S[visible])[0] <= 0.01 * cap.diagonal) < 0.6
+    # normals face out of the sphere
+    radial = (pc.points - c) / np.linalg.norm(pc.points - c, axis=1, keepdims=True)
+    assert np.median(np.sum(pc.normals * radial, axis=1)) > 0.95

@@ -50,3 +50,32 @@ def test_object_is_framed_in_every_view(orbit_capture):
         inside = (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width - 1) & (uv[:, 1] >= 0) & \
             (uv[:, 1] <= cam.height - 1)
         assert inside.mean() > 0.99
+
+
+@pytest.fixture(scope="module")
+def demo_orbit(tmp_path_factory):
+    """The demo's orbit: 24 frames, 15 degrees apart, of the demo scene rendered by Cycles."""
+    from scanlab.addon import assets, rigs, scene
+    from scanlab.addon.capture import capture_rig
+    scene.reset_scene()
+    target = assets.build_asset("demo")
+    root = rigs.add_rig("orbit", target, frames=24, resolution_x=200, resolution_y=150,
+                        samples=8)
+    out = tmp_path_factory.mktemp("demo_orbit") / "capture"
+    capture_rig(root, str(out))
+    return Capture.load(out)
+
+
+def test_bundle_adjustment_places_every_rendered_frame(demo_orbit):
+    from scanlab.core import registry
+    m = registry.get("bundle_adjustment")
+    res = m.run(demo_orbit, m.resolve({}))
+    met = res.extras["metrics"]
+    assert met["frames_placed"] == 24
+    # against the true poses after the similarity alignment (measured: 0.23 mean, 0.52 max;
+    # KLT tracks alone placed 9 frames, 15 degrees off)
+    assert met["rotation_error_deg_mean"] < 0.5
+    assert met["rotation_error_deg_max"] < 1.0
+    assert met["center_error_max_frac_diameter"] < 0.01
+    assert met["reprojection_rms_px"] < 0.6
+    assert min(res.extras["track_stats"]["alive"]) > 50        # tracks in every frame

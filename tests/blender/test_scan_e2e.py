@@ -30,7 +30,15 @@ def scan_dir(tmp_path_factory):
                                      "--out", str(out)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    (out.parent / "stdout.txt").write_text(proc.stdout)
     return out
+
+
+def test_scan_prints_its_summary_without_blender_log_lines(scan_dir):
+    stdout = (scan_dir.parent / "stdout.txt").read_text()
+    assert "ssd on rig stereo: wrote" in stdout and "accuracy" in stdout
+    # Cycles' "Saved: ..." and the .blend save's "Info: Saved" lines are hidden by the CLI
+    assert "Saved" not in stdout and "render" not in stdout.lower(), stdout[:1000]
 
 
 def test_scan_writes_every_output(scan_dir):

@@ -185,10 +185,10 @@ def test_shadow_scan(shadow_capture):
     m = registry.get("shadow_scan")
     two = m.run(shadow_capture, m.resolve({"planes": "two_planes"}))
     assert len(two) > 1000
-    assert acc90(scene, shadow_capture, two.points) < 0.003  # target 0.3 % (measured ~0.16 %)
+    assert acc90(scene, shadow_capture, two.points) < 0.003  # target 0.3 % (measured ~0.15 %)
     lamp = m.run(shadow_capture, m.resolve({"planes": "lamp"}))
     assert len(lamp) > 1500
-    assert acc90(scene, shadow_capture, lamp.points) < 0.004  # measured ~0.30 %
+    assert acc90(scene, shadow_capture, lamp.points) < 0.003  # measured ~0.14 %
 
 
 def test_tof_noise_model():
@@ -232,3 +232,71 @@ def test_spacetime_beats_ssd_on_grey():
     depth, _ = to_original_left(rp, disp)
     dm = DepthMap(depth, cap.camera("left"), mask=cap.gt("left", "mask"))
     assert acc90(scene, cap, dm.to_points().points) > 2 * st
+
+
+# --- merging sweeps ---------------------------------------------------------------------------
+def _partial_scans(n=20000, views=4, noise=0.0005, seed=0):
+    from scanlab.core.surface.synthetic import bumpy_object, scan_of
+    pts, nrm = bumpy_object(n, scale=0.5)
+    rng = np.random.default_rng(seed)
+    scans, eyes = [], []
+    for k in range(views):
+        a = 2 * np.pi * k / views
+        v = np.array([np.cos(a) * np.cos(0.35), np.sin(a) * np.cos(0.35), np.sin(0.35)])
+        sel = scan_of(pts, nrm, v, min_cos=0.2)
+        sel = sel[rng.random(len(sel)) < 0.7]  # each sweep samples the surface differently
+        scans.append(pts[sel] + nrm[sel] * rng.normal(0, noise, (len(sel), 1)))
+        eyes.append(3.0 * v)
+    return pts, nrm, scans, eyes
+
+
+def test_merge_sweeps_consistency():
+    from scanlab.core.active.merge import merge_sweeps
+    from scipy.spatial import cKDTree
+    truth, tnrm, scans, eyes = _partial_scans()
+    diag = float(np.linalg.norm(truth.max(0) - truth.min(0)))
+    # a bad patch in sweep 0 (a reflection's stripes): 3 % of the diagonal off the surface where
+    # sweep 1 sees the surface too
+    overlap = cKDTree(scans[1]).query(scans[0])[0] < 0.003 * diag
+    bad = np.flatnonzero(overlap)[:150]
+    scans[0] = scans[0].copy()
+    scans[0][bad] += 0.03 * diag * (scans[0][bad] / np.linalg.norm(scans[0][bad], axis=1,
+                                                                    keepdims=True))
+    out = merge_sweeps(scans, eyes, tolerance=0.004 * diag)
+    dropped_bad = ~out["keep"][0][bad]
+    assert dropped_bad.mean() > 0.9
+    good = [np.setdiff1d(np.arange(len(s)), bad) if i == 0 else np.arange(len(s))
+            for i, s in enumerate(scans)]
+    kept_good = np.concatenate([k[g] for k, g in zip(out["keep"], good)])
+    assert kept_good.mean() > 0.98
+    # the merged cloud covers what the sweeps saw together; one sweep alone covers far less
+    seen = np.unique(np.concatenate([cKDTree(truth).query(s)[1] for s in scans]))
+    comp = np.mean(cKDTree(out["points"]).query(truth[seen])[0] <= 0.01 * diag)
+    single = np.mean(cKDTree(scans[0]).query(truth[seen])[0] <= 0.01 * diag)
+    assert comp > 0.97 and single < 0.5
+    err = cKDTree(truth).query(out["points"])[0]
+    assert np.quantile(err, 0.9) < 0.002 * diag
+    # normals face out of the object (each sweep's toward its own sensor)
+    idx = cKDTree(truth).query(out["points"])[1]
+    assert np.median(np.sum(out["normals"] * tnrm[idx], axis=1)) > 0.98
+
+
+def test_merge_sweeps_icp_refines_a_turned_sweep():
+    from scanlab.core.active.merge import merge_sweeps
+    from scanlab.core.surface._common import rotation_angle_deg
+    from scipy.spatial import cKDTree
+    truth, _, scans, eyes = _partial_scans(views=4, noise=0.0)
+    diag = float(np.linalg.norm(truth.max(0) - truth.min(0)))
+    a = np.radians(1.5)  # a turntable angle 1.5 degrees off, plus an axis offset
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    off = np.array([0.004, -0.002, 0.0])
+    scans[2] = scans[2] @ R.T + off
+    plain = merge_sweeps(scans, eyes, tolerance=0.004 * diag)
+    fixed = merge_sweeps(scans, eyes, tolerance=0.004 * diag, align="icp")
+    T = fixed["transforms"][2]
+    assert rotation_angle_deg(T[:3, :3] @ R) < 0.1
+    err_plain = cKDTree(truth).query(plain["points"])[0]
+    err_fixed = cKDTree(truth).query(fixed["points"])[0]
+    assert np.quantile(err_fixed, 0.9) < 0.002 * diag < np.quantile(err_plain, 0.99)
+    with pytest.raises(InputError):
+        merge_sweeps(scans, eyes[:2], tolerance=0.01)

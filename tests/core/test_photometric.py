@@ -338,3 +338,43 @@ def test_point_light_depth_gauge_from_shading():
     r = run("photometric_stereo", cap)
     gd, m = cap.gt("cam", "depth"), cap.gt("cam", "mask")
     assert np.nanmedian(np.abs(r.depth - gd)[m]) < 0.01
+
+
+# --- normal maps for texture work ---------------------------------------------------------
+
+def test_tangent_space_and_uv_bake_agree_on_a_camera_facing_plane():
+    """A quad facing the camera, UV along image right / up, tangent = image right: baking a
+    sphere's normal map onto its UVs gives the image-plane tangent-space map (two independent
+    paths, within 1e-6 where the texel centre falls on a pixel centre); facing the camera is
+    (0, 0, 1); a mirrored tangent sign mirrors c_y."""
+    from scanlab.core.photometric.normal_maps import (bake_to_uvs, camera_plane_frame,
+                                                      tangent_space_normals)
+    cap = S.lambertian_sphere(32, 3, model="orthographic")
+    cam = cap.camera()
+    n, mask = cap.gt("cam", "normals"), cap.gt("cam", "mask")
+    ts = tangent_space_normals(n, cam, mask)
+    T, B, N = camera_plane_frame(cam)
+    centre = np.argmax(np.where(mask, n @ N, -2))
+    np.testing.assert_allclose(ts.reshape(-1, 3)[centre], [0, 0, 1], atol=0.05)
+    assert np.all(ts[~mask] == [0, 0, 1])
+    np.testing.assert_allclose(np.linalg.norm(ts, axis=2), 1, atol=1e-6)
+    # the quad spans the image exactly; its UV (0, 0) is the bottom-left image corner
+    w, h = cam.width, cam.height
+    px = np.array([[-0.5, h - 0.5], [w - 0.5, h - 0.5], [w - 0.5, -0.5], [-0.5, -0.5]])
+    o, d = cam.pixel_rays(px)
+    corners = o + 4.0 * d
+    loops = np.array([0, 1, 2, 0, 2, 3])
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 0], [1, 1], [0, 1]], float)
+    nl = len(loops)
+    baked, seen = bake_to_uvs(n, cam, uv, np.arange(nl).reshape(2, 3), corners[loops],
+                              np.tile(N, (nl, 1)), np.tile(T, (nl, 1)), np.ones(nl), size=w,
+                              mask=mask)
+    assert seen.sum() > 0.9 * mask.sum()
+    np.testing.assert_allclose(baked[seen], ts[seen], atol=1e-6)
+    flipped, _ = bake_to_uvs(n, cam, uv, np.arange(nl).reshape(2, 3), corners[loops],
+                             np.tile(N, (nl, 1)), np.tile(T, (nl, 1)), -np.ones(nl), size=w,
+                             mask=mask)
+    np.testing.assert_allclose(flipped[seen] * [1, -1, 1], ts[seen], atol=1e-6)
+    with pytest.raises(InputError, match="triangles"):
+        bake_to_uvs(n, cam, uv, np.zeros((0, 3)), corners[loops], np.tile(N, (nl, 1)),
+                    np.tile(T, (nl, 1)), np.ones(nl))

@@ -57,6 +57,45 @@ def test_point_to_plane_noisy_independent_sampling():
     assert np.linalg.norm(E[:3, 3]) < 1e-3 * diag
 
 
+def test_point_to_point_from_10deg_5pct(scans):
+    # the figure: 10 deg and 5 % of the diagonal, noise-free partial scans
+    pts, nrm, ia, ib, diag = scans
+    A, B = pts[ia], pts[ib]
+    M = _misalignment(diag)
+    res = icp(transform_points(M, B), A, method="point_to_point")
+    E = res.transform @ M
+    assert rotation_angle_deg(E[:3, :3]) < 0.1
+    assert np.linalg.norm(E[:3, 3]) < 5e-4 * diag
+    assert res.rmse < 5e-4 * diag
+
+
+def test_point_to_point_plain_nearest_samples_does_not_get_there(scans):
+    # the same start with the textbook variant (nearest sample, no boundary rejection, no
+    # acceleration) stays degrees off: what the surface pairing and acceleration are for
+    pts, nrm, ia, ib, diag = scans
+    M = _misalignment(diag)
+    res = icp(transform_points(M, pts[ib]), pts[ia], method="point_to_point", closest="sample",
+              reject_boundary=False, history=0, max_iterations=30)
+    assert rotation_angle_deg((res.transform @ M)[:3, :3]) > 1.0
+
+
+def test_point_to_point_noisy_independent_sampling():
+    pts, nrm = bumpy_object(40000)
+    pts2, nrm2 = bumpy_object(37000)
+    diag = diagonal(pts)
+    rng = np.random.default_rng(3)
+    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
+    B = pts2[scan_of(pts2, nrm2, [0.7, 0.7, 0.3])]
+    A = A + rng.normal(scale=5e-4 * diag, size=A.shape)
+    B = B + rng.normal(scale=5e-4 * diag, size=B.shape)
+    M = _misalignment(diag)
+    res = icp(transform_points(M, B), A, method="point_to_point")
+    E = res.transform @ M
+    # noise of 0.05 % of the diagonal on both clouds: measured 0.05 deg, 5e-5 diag
+    assert rotation_angle_deg(E[:3, :3]) < 0.3
+    assert np.linalg.norm(E[:3, 3]) < 1e-3 * diag
+
+
 def test_point_to_point_exact_from_small_misalignment():
     rng = np.random.default_rng(1)
     cloud = rng.uniform(-0.5, 0.5, (4000, 3))

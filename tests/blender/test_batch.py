@@ -1,0 +1,295 @@
+"""Batch scanning on Dask (issue 12): a LocalCluster of 2 worker processes on loopback, tiny
+renders (64x48, 1-2 samples), re-runs that skip what is complete, failing tasks that do not
+stop the plan, and a worker killed mid-plan on an external cluster.
+
+Every run's outputs are checked against the same method run without batch
+(``api.reconstruct`` on the same capture): the arrays must be equal.
+"""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from scanlab import api
+from scanlab.batch import load_plan, run_plan
+from scanlab.core.errors import InputError
+from scanlab.core.io.pfm import read_pfm
+
+PLAN = """
+[[objects]]
+name = "sphere"
+[[objects]]
+path = "broken.obj"
+[[rigs]]
+kind = "stereo"
+resolution = [64, 48]
+samples = 2
+[[rigs]]
+kind = "turntable"
+resolution = [64, 48]
+samples = 1
+views = 6
+[[methods]]
+name = "ssd"
+grid = { window = [3, 5] }
+[[methods]]
+name = "visual_hull"
+resolution = 24
+[[methods]]
+name = "ncc"
+min_disparity = 200
+max_disparity = 260
+"""
+
+
+def _write_plan(folder, text):
+    (folder / "broken.obj").write_text("this is not a mesh\nv 1 2\nf 1 2 3 x\n")
+    (folder / "plan.toml").write_text(text)
+    return folder / "plan.toml"
+
+
+def _by_run(rows):
+    return {f"{r['object']}/{r['rig']}/{r['run']}": r for r in rows}
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    """The plan on the embedded LocalCluster with 2 worker processes."""
+    root = tmp_path_factory.mktemp("batch")
+    plan = _write_plan(root, PLAN)
+    out = root / "out"
+    seen = []
+    t0 = time.perf_counter()
+    rows = run_plan(str(plan), str(out), workers=2, progress=lambda f, m: seen.append(f),
+                    log=lambda s: None)
+    return {"plan": plan, "out": out, "rows": rows, "progress": seen,
+            "seconds": time.perf_counter() - t0}
+
+
+def test_plan_runs_every_fitting_method_and_reports_failures(first_run):
+    rows = _by_run(first_run["rows"])
+    # ssd and ncc fit the stereo rig, visual_hull the turntable: 4 runs per object
+    assert sorted(rows) == sorted(f"{o}/{r}" for o in ("sphere", "broken") for r in (
+        "stereo/ssd__window=3", "stereo/ssd__window=5", "stereo/ncc", "turntable/visual_hull"))
+    for name in ("sphere/stereo/ssd__window=3", "sphere/stereo/ssd__window=5",
+                 "sphere/turntable/visual_hull"):
+        assert rows[name]["status"] == "done", rows[name]["error"]
+    # a failing run and a failing capture are reported; the rest of the plan finished
+    assert rows["sphere/stereo/ncc"]["status"] == "failed"
+    assert "wider than the image" in rows["sphere/stereo/ncc"]["error"]
+    for name, r in rows.items():
+        if name.startswith("broken/"):
+            assert r["status"] == "failed" and r["error"].startswith("capture failed: ")
+    assert first_run["progress"][-1] == pytest.approx(1.0)
+    assert not (first_run["out"] / "broken" / "stereo" / "capture").exists()
+
+
+def test_outputs_equal_a_run_without_batch(first_run, tmp_path):
+    """The folder of a batch run holds what scanlab reconstruct writes for the same run."""
+    out = first_run["out"]
+    cap = out / "sphere" / "stereo" / "capture"
+    assert (cap / "capture.json").exists() and (cap / "preview.png").exists()
+    run = out / "sphere" / "stereo" / "ssd__window=5"
+    # as many numba threads as each of the 2 workers had: running sums in other chunks round
+    # differently and flip near-ties of the winner-take-all
+    import numba
+    threads = numba.get_num_threads()
+    numba.set_num_threads(min(threads, max(1, (os.cpu_count() or 1) // 2)))
+    try:
+        peer = api.reconstruct(str(cap), method="ssd", out=str(tmp_path / "peer"),
+                               params={"window": 5})
+    finally:
+        numba.set_num_threads(threads)
+    for name in peer["files"]:
+        assert (run / name).exists(), name
+    a, b = read_pfm(run / "depth.pfm"), read_pfm(tmp_path / "peer" / "depth.pfm")
+    np.testing.assert_array_equal(a, b)
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["params"]["window"] == 5
+    assert metrics["surface"] == pytest.approx(peer["metrics"]["surface"])
+    assert metrics["timings"]["capture_s"] > 0
+    meta = json.loads((run / "batch.json").read_text())
+    assert meta["inputs"]["params"] == peer["metrics"]["params"]
+
+
+def test_summary_csv_and_html(first_run):
+    out = first_run["out"]
+    with open(out / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 8
+    assert list(rows[0])[:5] == ["object", "rig", "method", "parameters", "status"]
+    assert "timings.reconstruction_s" in rows[0] and "error" in rows[0]
+    for row in rows:
+        run = out / row["folder"]
+        if row["status"] == "done":
+            metrics = json.loads((run / "metrics.json").read_text())
+            assert float(row["surface.accuracy"]) == pytest.approx(
+                metrics["surface"]["accuracy"], rel=1e-5)
+            assert float(row["timings.reconstruction_s"]) == metrics["timings"]["reconstruction_s"]
+        else:
+            assert row["error"]
+    by = {(r["object"], r["rig"], r["parameters"]): r for r in rows}
+    assert by[("sphere", "stereo", "window=3")]["method"] == "ssd"
+    page = (out / "summary.html").read_text()
+    assert page.count("<tr class=") == 8 and "addEventListener('click'" in page
+    assert "sphere/stereo/ssd__window=3/disparity.png" in page
+    assert "sphere/turntable/capture/preview.png" in page
+
+
+def test_command_line_rerun_reports_up_to_date_and_failed_runs(first_run, capsys):
+    from scanlab.cli import main
+    code = main(["batch", str(first_run["plan"]), "--out", str(first_run["out"]),
+                 "--workers", "0"])
+    out = capsys.readouterr().out
+    assert code == 1  # some runs failed
+    assert "8 runs: 0 done, 3 up to date, 5 failed" in out
+    assert "failed sphere/stereo/ncc: the disparity range 200..260 is wider" in out
+    code = main(["batch", str(first_run["plan"]), "--out", str(first_run["out"]),
+                 "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"])
+    assert code == 2 and "--workers sets the size" in capsys.readouterr().err
+
+
+def test_rerun_skips_complete_outputs_and_replaces_only_with_force(first_run):
+    out, plan = first_run["out"], first_run["plan"]
+    run = out / "sphere" / "stereo" / "ssd__window=3"
+    stamp = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
+    cap_stamp = (out / "sphere" / "stereo" / "capture" / "capture.json").stat().st_mtime_ns
+    # one more grid value: only its run executes (in this process, no Dask: workers=0)
+    text = PLAN.replace("window = [3, 5]", "window = [3, 5, 7]")
+    plan.write_text(text)
+    rows = _by_run(run_plan(str(plan), str(out), workers=0, log=lambda s: None))
+    assert rows["sphere/stereo/ssd__window=7"]["status"] == "done"
+    for name in ("sphere/stereo/ssd__window=3", "sphere/stereo/ssd__window=5",
+                 "sphere/turntable/visual_hull"):
+        assert rows[name]["status"] == "cached"
+    assert rows["sphere/stereo/ncc"]["status"] == "failed"  # no output: tried again
+    assert {p.name: p.stat().st_mtime_ns for p in run.iterdir()} == stamp
+    assert (out / "sphere" / "stereo" / "capture" / "capture.json").stat().st_mtime_ns == cap_stamp
+    # a changed parameter under the same folder name: refused, then replaced with force
+    plan.write_text(text.replace("resolution = 24", "resolution = 20"))
+    rows = _by_run(run_plan(str(plan), str(out), workers=0, log=lambda s: None))
+    vh = rows["sphere/turntable/visual_hull"]
+    assert vh["status"] == "failed" and "--force" in vh["error"]
+    rows = _by_run(run_plan(str(plan), str(out), workers=0, force=True, log=lambda s: None))
+    assert rows["sphere/turntable/visual_hull"]["status"] == "done"
+    meta = json.loads((out / "sphere" / "turntable" / "visual_hull" / "batch.json").read_text())
+    assert meta["inputs"]["params"]["resolution"] == 20
+    assert rows["sphere/stereo/ssd__window=3"]["status"] == "cached"
+    assert not [p for p in (out / "sphere" / "turntable").iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n[[methods]]\nname='visual_hull'\n",
+     "fits none of the plan's rigs"),
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n[[methods]]\nname='nope'\n",
+     "unknown method"),
+    ("[[objects]]\npath='*.glb'\n[[rigs]]\nkind='stereo'\n[[methods]]\nname='ssd'\n",
+     "matches no object file"),
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\nbaseline=-1\n[[methods]]\n"
+     "name='ssd'\n", "below its minimum"),
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n[[methods]]\nname='ssd'\n"
+     "grid={windw=[3]}\n", "no parameter 'windw'"),
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n[[methods]]\nname='ssd'\n"
+     "[[methods]]\nname='ssd'\nwindow=5\n", "give one of them a label"),
+    ("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n", "at least one [[methods]]"),
+    ("objects = 3 = 4", "not valid TOML"),
+])
+def test_bad_plans_are_refused_before_anything_runs(tmp_path, text, message):
+    path = tmp_path / "plan.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match="plan.toml") as err:
+        load_plan(str(path))
+    assert message in str(err.value)
+
+
+# --- a worker killed mid-plan, on an external cluster (the --scheduler path) -------------------
+
+KILL_PLAN = """
+[[objects]]
+name = "sphere"
+[[objects]]
+name = "cup"
+[[rigs]]
+kind = "stereo"
+resolution = [64, 48]
+samples = 1
+[[methods]]
+name = "gc_expansion"
+grid = { lam = [0.1, 0.3, 1.0, 3.0] }
+"""
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A Dask scheduler and two worker processes without nannies (a killed one stays dead)."""
+    sched_file = tmp_path / "scheduler.json"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    deadline = time.time() + 60
+    while not sched_file.exists() and time.time() < deadline:
+        time.sleep(0.1)
+    workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
+                                 "--scheduler-file", str(sched_file), "--nthreads", "1",
+                                 "--no-nanny", "--no-dashboard", "--host", "127.0.0.1",
+                                 "--name", f"w{i}"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+               for i in range(2)]
+    procs += workers
+    address = json.loads(sched_file.read_text())["address"]
+    from distributed import Client
+    with Client(address, timeout="60s") as client:
+        client.wait_for_workers(2, timeout=60)
+    yield address, workers
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait(timeout=30)
+
+
+def test_killed_worker_loses_no_finished_result(tmp_path, cluster):
+    address, workers = cluster
+    plan = tmp_path / "plan.toml"
+    plan.write_text(KILL_PLAN)
+    out = tmp_path / "out"
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(
+        rows=run_plan(str(plan), str(out), scheduler=address, log=lambda s: None)))
+    thread.start()
+    # wait for the first finished run, then kill the worker that wrote it
+    first, deadline = None, time.time() + 120
+    while first is None and time.time() < deadline and thread.is_alive():
+        found = sorted(out.glob("*/stereo/gc_expansion__*/batch.json"))
+        first = found[0] if found else None
+        time.sleep(0.05)
+    assert first is not None, "no run finished"
+    before = first.read_text()
+    pid = json.loads(before)["pid"]
+    victim = next(w for w in workers if w.pid == pid)
+    survivor = next(w for w in workers if w.pid != pid)
+    victim.send_signal(signal.SIGKILL)
+    killed_at = time.time()
+    thread.join(timeout=180)
+    assert not thread.is_alive(), "the plan did not finish after the kill"
+    assert victim.wait(timeout=10) == -signal.SIGKILL
+    rows = result["rows"]
+    assert len(rows) == 8 and all(r["status"] in ("done", "cached") for r in rows), \
+        [(r["run"], r["error"]) for r in rows if r["status"] == "failed"]
+    # the finished result was not lost nor written again; everything after the kill was
+    # written by the remaining worker
+    assert first.read_text() == before
+    after = [json.loads(m.read_text()) for m in out.glob("*/stereo/*/batch.json")
+             if m.stat().st_mtime > killed_at + 0.5]
+    assert after, "the kill came after the last task: nothing was left for the other worker"
+    assert all(meta["pid"] == survivor.pid for meta in after)
+    assert not [p for p in out.glob("*/stereo/.*")], "a partial folder was left"
