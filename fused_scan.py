@@ -99,6 +99,26 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
             "texture_size": int(texture_size), "params": params}
 
 
+def check_memory(capture, options):
+    """MemoryLimitError before the other views are captured when the fusion volume of
+    ``options`` over the object box of ``capture`` (view 0) would not fit."""
+    from .core.memory import check_allocation
+    from .core.surface.fuse import cap0_bounds
+    from .core.surface.poisson import CELL_BYTES
+    from .core.surface.tsdf import COLOR_BYTES, VOXEL_BYTES, fusion_grid_shape
+    params = options["params"]
+    if options["fuse"] == "tsdf":
+        box = cap0_bounds([capture])
+        if box is not None:
+            shape = fusion_grid_shape(box[0], box[1], params.get("voxel_size"),
+                                      params.get("resolution", 256), params.get("truncation"))
+            check_allocation("TSDF volume", shape, VOXEL_BYTES + COLOR_BYTES,
+                             "lower --fuse-set resolution or raise voxel_size")
+    elif options["fuse"] == "poisson":
+        n = 2 ** int(params.get("depth", 8))
+        check_allocation("Poisson grid", (n + 1, n, n), CELL_BYTES, "lower --fuse-set depth")
+
+
 def capture_more_views(root, folder, method, values, options, progress=None, cancelled=None):
     """Capture and reconstruct views 1 .. views-1 of the rig at ``root`` (needs ``bpy``).
 
@@ -117,6 +137,8 @@ def capture_more_views(root, folder, method, values, options, progress=None, can
     from .core.progress import subrange
     n = options["views"]
     out = []
+    if n > 1:
+        check_memory(Capture.load(os.path.join(folder, "capture")), options)
     base = root.matrix_world.copy()
     try:
         for k in range(1, n):

@@ -80,7 +80,7 @@ def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.
     return mat
 
 
-def color_noise_material(name, scale=6.0, seed=3.0, contrast=(0.35, 0.65)):
+def color_noise_material(name, scale=15.0, seed=3.0, contrast=(0.35, 0.65)):
     """A Diffuse BSDF whose colour is one octave of 3-channel noise in object space.
 
     Every channel varies on its own, so neighbouring surface points differ in hue, not only

@@ -268,6 +268,12 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
         obj = _object(name, me, collection, meta)
         mod = obj.modifiers.new("ScanLab Voxels", "NODES")
         mod.node_group = voxels_node_group(float(result.voxel_size))
+        mesh = result.extras.get("mesh")
+        if isinstance(mesh, R.Mesh):  # the coloured marching-cubes surface: a second object
+            child = _mesh_object(mesh, f"{name} mesh", collection,
+                                 dict(meta, scanlab_result="mesh"), None)
+            child.parent = obj
+            obj["scanlab_mesh_object"] = child.name
         return obj
     if isinstance(result, R.NormalMap):
         images = normal_map_images(result, name)

@@ -76,10 +76,11 @@ def multibaseline_table():
         rows.append((f"OpenCV StereoSGBM, baseline {k}b", d / k, wall))
     print("Bad pixels over the ball (no estimate = bad), thresholds in pixels of the "
           "shortest baseline b (0.25 = 1 px of the longest baseline 4b):")
-    print(f"  {'method':<32} {'> 0.25 px':>10} {'> 0.5 px':>9} {'> 1 px':>8} {'time':>9}")
+    print(f"  {'method':<32} {'> 0.1 px':>9} {'> 0.25 px':>10} {'> 0.5 px':>9} {'> 1 px':>8} "
+          f"{'time':>9}")
     for name, d, wall in rows:
-        rates = [_bad(d, gt_disp, mask, t) for t in (0.25, 0.5, 1.0)]
-        print(f"  {name:<32} {rates[0]:9.1f}% {rates[1]:8.1f}% {rates[2]:7.1f}% "
+        rates = [_bad(d, gt_disp, mask, t) for t in (0.1, 0.25, 0.5, 1.0)]
+        print(f"  {name:<32} {rates[0]:8.1f}% {rates[1]:9.1f}% {rates[2]:8.1f}% {rates[3]:7.1f}% "
               f"{1000 * wall:7.0f} ms")
     return cap
 

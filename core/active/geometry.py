@@ -57,6 +57,16 @@ def fit_plane(points, through=None):
     return plane, rms
 
 
+def plane_basis(plane):
+    """(origin (3,), e1 (3,), e2 (3,)): the point of the (4,) unit-normal ``plane`` nearest
+    the world origin and two orthonormal directions in the plane."""
+    n = plane[:3]
+    origin = -plane[3] * n
+    a = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 = a / np.linalg.norm(a)
+    return origin, e1, np.cross(n, e1)
+
+
 def signed_distance(points, plane):
     """(N,) signed distance (metres) of (N, 3) points to a plane."""
     P = np.asarray(points, np.float64).reshape(-1, 3)

@@ -11,7 +11,8 @@ Merging:
 3. consistency: another sweep covers a point when the point's foot on that sweep's surface
    (the tangent plane of its nearest point there) lies within a few of that sweep's point
    spacings of that nearest point; the point is confirmed when that surface passes within
-   ``tolerance`` of it and contradicted otherwise; a point contradicted by more sweeps than
+   the tolerance (or three robust standard deviations of those distances, if larger) of it
+   and contradicted otherwise; a point contradicted by more sweeps than
    confirm it is dropped (a bad stripe, a reflection seen in one sweep only). Points that one
    sweep alone sees are kept.
 """
@@ -44,7 +45,8 @@ def merge_sweeps(clouds, viewpoints, tolerance, align="none", coverage=4.0, k_no
         The sensor position of each sweep in that frame (orients the normals).
     tolerance : float
         Largest distance (metres) of a point from another sweep's surface that still confirms
-        it.
+        it; raised to three robust standard deviations of those distances over all the
+        overlaps when the sweeps are noisier than that.
     align : {"none", "icp"}
         ``icp``: refine the pose of each sweep but the first (whose frame the result is in)
         onto the others before the consistency check.
@@ -61,7 +63,8 @@ def merge_sweeps(clouds, viewpoints, tolerance, align="none", coverage=4.0, k_no
         ``points`` (M, 3), ``normals`` (M, 3) unit, ``sweep`` (M,) int index of the sweep,
         ``keep`` list of (N_i,) bool (which input points survived), ``support`` list of (N_i,)
         int (sweeps confirming each input point), ``transforms`` list of (4, 4) refinements
-        (identity without ICP), ``dropped`` (number of contradicted points).
+        (identity without ICP or where a sweep overlaps none placed before it),
+        ``tolerance`` (the one used, metres), ``dropped`` (number of contradicted points).
     """
     if len(clouds) != len(viewpoints):
         raise InputError(f"merge: {len(clouds)} clouds but {len(viewpoints)} viewpoints")
@@ -81,7 +84,10 @@ def merge_sweeps(clouds, viewpoints, tolerance, align="none", coverage=4.0, k_no
         for n, (i, pool) in enumerate([(i, order[:k]) for k, i in enumerate(order)] +
                                       [(i, [j for j in order if j != i]) for i in order]):
             target = np.concatenate([P[0]] + [P[j] for j in pool])
-            res = icp(P[i], target, method="point_to_plane", max_distance=20.0 * tolerance)
+            try:
+                res = icp(P[i], target, method="point_to_plane", max_distance=20.0 * tolerance)
+            except InputError:
+                continue  # no overlap with the sweeps placed so far: keep the rig's pose
             transforms[i] = res.transform @ transforms[i]
             P[i] = transform_points(res.transform, P[i])
             normals[i] = normals[i] @ res.transform[:3, :3].T
@@ -89,16 +95,15 @@ def merge_sweeps(clouds, viewpoints, tolerance, align="none", coverage=4.0, k_no
                 progress((n + 1) / (2 * len(order)), f"aligned sweep {i + 1}/{S}")
     trees = [kdtree(p) if len(p) else None for p in P]
     gaps = [spacing(p, t) if t is not None else 0.0 for p, t in zip(P, trees)]
-    support = [np.zeros(len(p), np.int64) for p in P]
-    contra = [np.zeros(len(p), np.int64) for p in P]
+    pairs = []
     for i in range(S):
         for j in range(S):
             if i == j or trees[j] is None or not len(P[i]):
                 continue
             reach = max(coverage * gaps[j], 10.0 * tolerance)
             d, q = trees[j].query(P[i], workers=-1, distance_upper_bound=reach)
-            near = np.isfinite(d)
-            if not near.any():
+            near = np.flatnonzero(np.isfinite(d))
+            if not len(near):
                 continue
             qi = q[near]
             diff = P[i][near] - P[j][qi]
@@ -107,14 +112,23 @@ def merge_sweeps(clouds, viewpoints, tolerance, align="none", coverage=4.0, k_no
             # nearest sample (not beyond the edge of what j saw)
             lateral = np.sqrt(np.maximum(d[near] ** 2 - off ** 2, 0.0))
             covered = lateral <= coverage * gaps[j]
-            support[i][np.flatnonzero(near)[covered & (off <= tolerance)]] += 1
-            contra[i][np.flatnonzero(near)[covered & (off > tolerance)]] += 1
+            pairs.append((i, near[covered], off[covered]))
+    # the sweeps' own noise sets the scale: a contradiction is an outlier beyond three of
+    # their robust standard deviations, never less than ``tolerance``
+    offs = np.concatenate([o for _, _, o in pairs]) if pairs else np.zeros(0)
+    sigma = 1.4826 * float(np.median(offs)) if len(offs) else 0.0
+    limit = max(tolerance, 3.0 * sigma)
+    support = [np.zeros(len(p), np.int64) for p in P]
+    contra = [np.zeros(len(p), np.int64) for p in P]
+    for i, idx, off in pairs:
+        np.add.at(support[i], idx[off <= limit], 1)
+        np.add.at(contra[i], idx[off > limit], 1)
     keep = [c <= s for s, c in zip(support, contra)]
     pts = np.concatenate([p[k] for p, k in zip(P, keep)])
     nrm = np.concatenate([n[k] for n, k in zip(normals, keep)])
     sweep = np.concatenate([np.full(int(k.sum()), i, np.int64) for i, k in enumerate(keep)])
     return {"points": pts, "normals": nrm, "sweep": sweep, "keep": keep, "support": support,
-            "transforms": transforms,
+            "transforms": transforms, "tolerance": limit,
             "dropped": int(sum(len(k) - int(k.sum()) for k in keep))}
 
 

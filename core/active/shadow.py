@@ -29,7 +29,7 @@ from ..errors import CaptureError, InputError
 from ..progress import check_cancelled, report
 from ..registry import Param
 from .common import OUTPUT_PARAMS, frame_indices, grid_cloud, gray_stack, object_mask
-from .geometry import fit_plane, ray_plane, reference_planes
+from .geometry import fit_plane, plane_basis, ray_plane, reference_planes
 
 PARAMS = (
     Param("planes", str, "lamp", "shadow plane from the lamp position and the desk edge (lamp), "
@@ -233,15 +233,6 @@ def _robust_plane(points, through, max_rms):
             break
         pts = pts[r <= cut]
     return pl if rms <= max_rms else None
-
-
-def plane_basis(plane):
-    """(origin (3,), e1 (3,), e2 (3,)): a point of ``plane`` and two orthonormal directions in it."""
-    n = plane[:3]
-    origin = -plane[3] * n
-    a = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
-    e1 = a / np.linalg.norm(a)
-    return origin, e1, np.cross(n, e1)
 
 
 def edge_line(coords, times, t, min_pixels=8):

@@ -39,15 +39,16 @@ _NCC_NOISE = (1.0 / 255) ** 2
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _bilinear(img, c, h, w, u, v):
-    x0 = int(math.floor(u))
-    y0 = int(math.floor(v))
+def _bilinear(views, k, c, h, w, u, v):
+    """Bilinear sample of channel c of view k at (u, v), 0 <= u <= w - 1, 0 <= v <= h - 1."""
+    x0 = int(u)
+    y0 = int(v)
     a = u - x0
     b = v - y0
     x1 = min(x0 + 1, w - 1)
     y1 = min(y0 + 1, h - 1)
-    return ((1 - a) * (1 - b) * img[c, y0, x0] + a * (1 - b) * img[c, y0, x1]
-            + (1 - a) * b * img[c, y1, x0] + a * b * img[c, y1, x1])
+    return ((1 - a) * (1 - b) * views[k, c, y0, x0] + a * (1 - b) * views[k, c, y0, x1]
+            + (1 - a) * b * views[k, c, y1, x0] + a * b * views[k, c, y1, x1])
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -72,7 +73,7 @@ def _row_terms(ref, views, sizes, h, k, ncc, T, y, W, out):
         s2 = 0.0
         s3 = 0.0
         for c in range(C):
-            wv = _bilinear(views[k], c, hk, wk, u, v)
+            wv = _bilinear(views, k, c, hk, wk, u, v)
             r = ref[c, y, x]
             if ncc:
                 s1 += wv
@@ -110,6 +111,7 @@ def _sweep_strip(ref, views, sizes, Hs, ncc, r, ref_mean, ref_sq, fraction, min_
     row = np.empty((W, TV), np.float32)
     hsum = np.empty((n_rows, W, TV), np.float32)
     col = np.empty((W, TV), np.float64)
+    acc = np.empty(TV, np.float64)
     costs = np.empty(V, np.float32)
     inv_n = 1.0 / ((2 * r + 1) * (2 * r + 1))
     fC = float(C)
@@ -119,13 +121,19 @@ def _sweep_strip(ref, views, sizes, Hs, ncc, r, ref_mean, ref_sq, fraction, min_
             y = _clampi(ys - r + i, H)
             for k in range(V):
                 _row_terms(ref, views, sizes, Hs[k, b], k, ncc, T, y, W, row)
+            # running sums along x, all terms at once (edge pixels repeated)
             for q in range(TV):
-                a = 0.0
-                for jx in range(-1 - r, r):
-                    a += row[_clampi(jx, W), q]
-                for x in range(W):
-                    a += row[_clampi(x + r, W), q] - row[_clampi(x - r - 1, W), q]
-                    hsum[i, x, q] = a
+                acc[q] = 0.0
+            for jx in range(-1 - r, r):
+                jj = _clampi(jx, W)
+                for q in range(TV):
+                    acc[q] += row[jj, q]
+            for x in range(W):
+                xa = _clampi(x + r, W)
+                xb = _clampi(x - r - 1, W)
+                for q in range(TV):
+                    acc[q] += row[xa, q] - row[xb, q]
+                    hsum[i, x, q] = acc[q]
         for x in range(W):
             for q in range(TV):
                 a = 0.0

@@ -111,8 +111,27 @@ def _sphere(o, d, c, r):
     return hit, (-b - sq) / a, (-b + sq) / a
 
 
-def render(scene, camera, light=(0.3, -0.4, 0.85), ambient=0.5, background=0.0):
+def _shade(scene, o, d, light, ambient, background):
+    t, n = scene.intersect(o, d)
+    hit = np.isfinite(t)
+    img = np.full((len(t), 3), background, np.float32)
+    p = o[hit] + d[hit] * t[hit, None]
+    l = np.asarray(light, np.float64)
+    l = l / np.linalg.norm(l)
+    shade = ambient + (1.0 - ambient) * np.maximum(0.0, n[hit] @ l)
+    img[hit] = scene.albedo(p) * shade[:, None].astype(np.float32)
+    return img, t, hit
+
+
+def render(scene, camera, light=(0.3, -0.4, 0.85), ambient=0.5, background=0.0, supersample=2):
     """Ray-cast one view.
+
+    Parameters
+    ----------
+    supersample : int
+        Rays per pixel along each axis, averaged (a camera integrates over its pixels: without
+        it the texture aliases differently in every view). Depth and mask come from the ray
+        through the pixel centre.
 
     Returns
     -------
@@ -123,14 +142,18 @@ def render(scene, camera, light=(0.3, -0.4, 0.85), ambient=0.5, background=0.0):
     mask : (H, W) bool
     """
     o, d = camera.pixel_rays()
-    t, n = scene.intersect(o, d)
-    hit = np.isfinite(t)
-    img = np.full((len(t), 3), background, np.float32)
-    p = o[hit] + d[hit] * t[hit, None]
-    l = np.asarray(light, np.float64)
-    l = l / np.linalg.norm(l)
-    shade = ambient + (1.0 - ambient) * np.maximum(0.0, n[hit] @ l)
-    img[hit] = scene.albedo(p) * shade[:, None].astype(np.float32)
+    img, t, hit = _shade(scene, o, d, light, ambient, background)
+    k = int(supersample)
+    if k > 1:
+        vv, uu = np.mgrid[0:camera.height, 0:camera.width]
+        uv = np.stack([uu.ravel(), vv.ravel()], axis=1).astype(np.float64)
+        img = np.zeros_like(img)
+        offsets = (np.arange(k) + 0.5) / k - 0.5
+        for dv in offsets:
+            for du in offsets:
+                so, sd = camera.pixel_rays(uv + (du, dv))
+                img += _shade(scene, so, sd, light, ambient, background)[0]
+        img /= k * k
     depth = np.where(hit, t, np.nan).astype(np.float32)
     hw = (camera.height, camera.width)
     return img.reshape(hw + (3,)), depth.reshape(hw), hit.reshape(hw)

@@ -442,3 +442,4 @@ def projective_to_metric(P, X):
         # the twin behind the cameras: x_cam -> -x_cam projects alike, i.e. X -> -X, t -> -t
         Xe, ts = -Xe, -ts
     return Rs, ts, Xe
+

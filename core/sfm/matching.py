@@ -99,7 +99,8 @@ def match_descriptors(da, db, ratio=0.8):
 
 
 def verify_pair(xa, xb, K=None, threshold_px=1.0):
-    """Inliers of point matches under the epipolar geometry of two views (RANSAC).
+    """Inliers of point matches under the epipolar geometry of two views (USAC, OpenCV's
+    locally optimized RANSAC).
 
     Parameters
     ----------
@@ -119,12 +120,14 @@ def verify_pair(xa, xb, K=None, threshold_px=1.0):
     xa = np.ascontiguousarray(xa, np.float64)
     xb = np.ascontiguousarray(xb, np.float64)
     if K is not None:
-        E, mask = cv2.findEssentialMat(xa, xb, np.asarray(K, np.float64), method=cv2.RANSAC,
-                                       prob=0.999, threshold=float(threshold_px))
+        # USAC (locally optimized RANSAC): more inliers than plain RANSAC, several times faster
+        E, mask = cv2.findEssentialMat(xa, xb, np.asarray(K, np.float64),
+                                       method=cv2.USAC_DEFAULT, prob=0.999,
+                                       threshold=float(threshold_px))
         if E is None or E.shape != (3, 3):
             return np.zeros(n, bool)
     else:
-        Fm, mask = cv2.findFundamentalMat(xa, xb, cv2.FM_RANSAC, float(threshold_px), 0.999)
+        Fm, mask = cv2.findFundamentalMat(xa, xb, cv2.USAC_DEFAULT, float(threshold_px), 0.999)
         if Fm is None or Fm.shape != (3, 3):
             return np.zeros(n, bool)
     return mask.ravel() > 0

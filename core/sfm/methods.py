@@ -117,7 +117,8 @@ def factorization_cameras(uv, K, orthographic, known_scale=None):
     return out, placed, rec.rms
 
 
-def sturm_triggs_cameras(uv, K, iterations=100, progress=None, cancelled=None):
+def sturm_triggs_cameras(uv, K, iterations=100, outlier_px=2.0, ba_every=3, progress=None,
+                         cancelled=None):
     """Perspective factorization (Sturm-Triggs) of the largest complete block, upgraded to
     metric with the known intrinsics, then extended by resection (PnP) and intersection.
 
@@ -125,6 +126,11 @@ def sturm_triggs_cameras(uv, K, iterations=100, progress=None, cancelled=None):
     ----------
     uv : (F, N, 2) track matrix (pixels, NaN missing)
     K : (3, 3) intrinsics
+    outlier_px : float
+        Block tracks whose projective fit misses by more than this (pixels) are dropped and
+        the block factorized again.
+    ba_every : int
+        Short bundle adjustments while the block is extended (see ``grow_reconstruction``).
 
     Returns
     -------
@@ -137,15 +143,23 @@ def sturm_triggs_cameras(uv, K, iterations=100, progress=None, cancelled=None):
     frames, pts = largest_complete_block(vis)
     block = uv[np.ix_(frames, pts)]
     xh = np.concatenate([block, np.ones(block.shape[:2] + (1,))], axis=2) @ np.linalg.inv(K).T
-    P, Xh, _ = sturm_triggs(xh[..., :2], iterations)
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(4):      # tracks that slid spoil the rank-4 fit: drop them and fit again
+        P, Xh, _ = sturm_triggs(xh[:, keep, :2], iterations)
+        proj = np.einsum("fij,nj->fni", P, Xh)
+        err = np.abs(proj[..., :2] / proj[..., 2:] - xh[:, keep, :2]).max(axis=(0, 2)) * K[0, 0]
+        bad = err > max(outlier_px, 3.0 * np.median(err))
+        if not bad.any() or keep.sum() - bad.sum() < 8:
+            break
+        keep[np.nonzero(keep)[0][bad]] = False
     Rb, tb, Xb = projective_to_metric(P, Xh)
     Rs = np.full((F, 3, 3), np.nan)
     ts = np.full((F, 3), np.nan)
     X = np.full((N, 3), np.nan)
-    Rs[frames], ts[frames], X[pts] = Rb, tb, Xb
+    Rs[frames], ts[frames], X[pts[keep]] = Rb, tb, Xb
     placed = np.zeros(F, dtype=bool)
     placed[frames] = True
-    grow_reconstruction(uv, K, Rs, ts, X, placed, ba_every=0, min_angle_deg=1.0,
+    grow_reconstruction(uv, K, Rs, ts, X, placed, ba_every=ba_every, min_angle_deg=1.0,
                         progress=progress, cancelled=cancelled)
     return Rs, ts, X, placed
 

@@ -23,7 +23,8 @@ These are steps applied to results, not capture methods, so nothing is registere
 
 from ._common import estimate_normals, signed_volume, vertex_normals
 from .clean import CleanReport, boundary_loops, clean_mesh, face_components
-from .fuse import FUSE_METHODS, align_files, colour_views, fuse, fuse_scans, mesh_file, surface_mesh
+from .fuse import (FUSE_METHODS, align_files, colour_views, fuse, fuse_scans, mesh_file,
+                   surface_mesh)
 from .icp import Alignment, GlobalAlignment, align_pairs_global, icp
 from .poisson import poisson_reconstruct
 from .texture import (bake_texture, rasterize, render_textured, sample_texture, uv_atlas,

@@ -245,7 +245,8 @@ def fuse_scans(results, captures, method=None, texture=False, texture_size=1024,
     metrics : dict
         ``method``, ``views``, ``vertices``, ``faces``, ``components_removed``, ``holes``,
         ``watertight``, ``surface`` (accuracy / completeness against the ground truth),
-        ``texture`` (``coverage``; ``psnr_db`` per camera: the textured mesh re-rendered
+        ``texture`` (``coverage``; ``psnr_db`` per camera (``view_KK/<camera>`` for several
+        captures): the textured mesh re-rendered
         from the camera against its image over the true object mask, on sRGB-encoded values;
         ``psnr_linear_peak_db``: on linear values, peak the brightest object pixel; their
         means) and ``timings``.
@@ -283,13 +284,16 @@ def fuse_scans(results, captures, method=None, texture=False, texture_size=1024,
     tex = None
     if texture:
         t1 = time.perf_counter()
-        cams, imgs, gt_masks = [], [], []
-        for cap in captures:
+        cams, imgs, gt_masks, labels = [], [], [], []
+        for v, cap in enumerate(captures):
             c, i = colour_views(cap)
             cams += c
             imgs += i
             gt_masks += [cap.gt(cam.name, "mask") if cap.has_ground_truth(cam.name, "mask")
                          else None for cam in c]
+            # the views of a turned rig repeat the camera names
+            labels += [cam.name if len(captures) == 1 else f"view_{v:02d}/{cam.name}"
+                       for cam in c]
         report(progress, 0.55, "uv atlas")
         mesh = uv_atlas(mesh, resolution=texture_size)
         tex, _, coverage = bake_texture(mesh, cams, imgs, size=texture_size,
@@ -297,14 +301,14 @@ def fuse_scans(results, captures, method=None, texture=False, texture_size=1024,
                                         cancelled=cancelled)
         timings["texture_s"] = round(time.perf_counter() - t1, 3)
         psnr, psnr_peak = {}, {}
-        for cam, img, gm in zip(cams, imgs, gt_masks):
+        for cam, img, gm, label in zip(cams, imgs, gt_masks, labels):
             if gm is None:
                 continue  # PSNR over the object needs its true mask
             out, covered = render_textured(mesh, tex, cam)
             sel = covered & gm
             if sel.sum() > 0:
                 a, b = _psnr(out[sel], img[sel])
-                psnr[cam.name], psnr_peak[cam.name] = round(a, 3), round(b, 3)
+                psnr[label], psnr_peak[label] = round(a, 3), round(b, 3)
 
         def mean(d):
             return round(float(np.mean(list(d.values()))), 3) if d else None

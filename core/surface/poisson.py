@@ -418,6 +418,11 @@ def _blur(a, passes=2):
     return out
 
 
+#: Bytes per grid cell: V (3 staggered), rhs, D, density, PCG (x, r, z, p, Ap), multigrid
+#: (4 per level, 8/7 over the levels), float32; the grid is (2**depth + 1, 2**depth, 2**depth).
+CELL_BYTES = 4 * (3 + 3 + 5 + 4 * 8 / 7 + 1)
+
+
 def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
                         trim=0.0, tolerance=1e-4, max_iterations=80, return_grid=False,
                         progress=None, cancelled=None):
@@ -469,9 +474,7 @@ def poisson_reconstruct(points, normals, *, depth=8, scale=1.1, screening=1.0,
     if screening < 0:
         raise InputError("poisson: screening must be >= 0")
     n = 2 ** depth
-    # volumes: V (3 staggered), rhs, D, density, PCG (x, r, z, p, Ap), multigrid (4 per level)
-    check_allocation("Poisson grid", (n + 1, n, n), 4 * (3 + 3 + 5 + 4 * 8 / 7 + 1),
-                     "lower depth")
+    check_allocation("Poisson grid", (n + 1, n, n), CELL_BYTES, "lower depth")
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     side = float((hi - lo).max()) * scale
     if side <= 0:

@@ -210,6 +210,17 @@ def _inputs(depth_maps, cameras, colors):
     return out
 
 
+#: Bytes per voxel: signed distance and weight (float32), and the colour (3 x float32).
+VOXEL_BYTES = 4 + 4
+COLOR_BYTES = 12
+
+
+def fusion_grid_shape(lo, hi, voxel_size=None, resolution=256, truncation=None):
+    """Shape of the volume :func:`tsdf_fuse` allocates over the box [lo, hi] (to check the
+    memory before capturing or reading anything more)."""
+    return _grid(lo, hi, voxel_size, resolution, truncation, 4.0)[3]
+
+
 def _grid(lo, hi, voxel_size, resolution, truncation, default_trunc):
     """Voxel size, truncation, origin and shape of a grid over the box [lo, hi] plus a margin."""
     lo = np.asarray(lo, dtype=np.float64)
@@ -328,7 +339,7 @@ def tsdf_fuse(depth_maps, cameras=None, colors=None, *, voxel_size=None, resolut
         lo, hi = np.asarray(bounds[0], dtype=np.float64), np.asarray(bounds[1], dtype=np.float64)
     origin, vs, trunc, shape = _grid(lo, hi, voxel_size, resolution, truncation, 4.0)
     has_color = all(c is not None for _, _, c in views)
-    check_allocation("TSDF volume", shape, 4 + 4 + (12 if has_color else 0),
+    check_allocation("TSDF volume", shape, VOXEL_BYTES + (COLOR_BYTES if has_color else 0),
                      "raise voxel_size, lower resolution or give tighter bounds")
     tsdf = np.ones(shape, dtype=np.float32)
     weight = np.zeros(shape, dtype=np.float32)

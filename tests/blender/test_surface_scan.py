@@ -64,6 +64,7 @@ def test_texture_re_renders_the_captures(fused):
     out, summary = fused
     tex = json.loads((out / "metrics.json").read_text())["fused"]["texture"]
     assert tex["cameras"] == 3 and tex["coverage"] > 0.8
+    assert sorted(tex["psnr_db"]) == ["view_00/camera", "view_01/camera", "view_02/camera"]
     # the figure: the textured mesh seen from a capture camera against its image
     # (sRGB values); the stricter linear PSNR against the brightest pixel of these dim
     # time-of-flight images measured 23-26 dB at this size

@@ -64,19 +64,23 @@ def test_multibaseline_beats_two_view_ssd_on_the_same_reference(array, multibase
     ssd = registry.get("ssd")
     p = ssd.resolve({})
     p["check_rectified"] = False
+    rates = {}
     for k in (1, 2, 4):
         pair_disp = gt_disp * k
         lo = int(np.floor(np.nanmin(pair_disp[mask]))) - 2
         hi = int(np.ceil(np.nanmax(pair_disp[mask]))) + 2
         two_view = ssd.pair(array.image(0), array.image(k), lo, hi, p) / k
-        # bad pixels at 1 px of the longest baseline (0.25 px of the shortest) and at 1 px of
-        # the shortest: measured multibaseline 2.5 % and 2.1 %; ssd on baseline b, 2b, 4b
-        # 13.7 / 4.5 %, 3.3 / 2.5 %, 40.9 / 37.8 %
-        for threshold in (0.25, 1.0):
-            mb = _bad_rate(mb_disp, gt_disp, mask, threshold)
-            two = _bad_rate(two_view, gt_disp, mask, threshold)
-            assert mb < two, (k, threshold, mb, two)
-    assert _bad_rate(mb_disp, gt_disp, mask, 0.25) < 0.035
+        rates[k] = [_bad_rate(two_view, gt_disp, mask, t) for t in (0.1, 1.0)]
+    mb = [_bad_rate(mb_disp, gt_disp, mask, t) for t in (0.1, 1.0)]
+    # measured (thresholds 0.1 and 1 px of the shortest baseline b): multibaseline 5.1 % and
+    # 1.7 %; ssd on b 18 / 4.5 %, on 2b 10 / 1.9 %, on 4b 42 / 37 %. The precision of the
+    # longest baseline without its ambiguity; at 1 px the pair 2b comes close (the errors
+    # left are where the ball's limb is hidden from the farther cameras)
+    for k, (fine, gross) in rates.items():
+        assert mb[0] < 0.7 * fine, (k, mb, rates)
+        assert mb[1] < gross + 0.003, (k, mb, rates)
+    assert mb[1] < 0.5 * min(rates[1][1], rates[4][1])
+    assert mb[0] < 0.07
 
 
 def _deep_minima(curve, depth=0.3):
@@ -123,7 +127,7 @@ def test_plane_sweep_depth_map_of_one_reference(ring):
     known = ring.gt("cam000", "mask")
     have = known & np.isfinite(res.depth)
     err = np.abs(res.depth - gt)[have]
-    # measured: 93 % of the object with depth, median error 0.33 % of the diagonal
+    # measured: 99.9 % of the object with depth, median error 0.35 % of the diagonal
     assert have.sum() > 0.85 * known.sum()
     assert np.median(err) < 0.006 * ring.diagonal
     fractions = [f for f, _ in messages]

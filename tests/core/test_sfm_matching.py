@@ -41,7 +41,7 @@ def test_verify_pair_rejects_wrong_matches():
     xb[wrong] = rng.uniform([0, 0], [sc.width, sc.height], size=(int(wrong.sum()), 2))
     for K in (sc.K, None):                                   # essential and fundamental matrix
         inl = verify_pair(xa, xb, K, threshold_px=1.5)
-        assert inl[~wrong].mean() > 0.9        # a minimal-sample model: some true ones miss
+        assert inl[~wrong].mean() > 0.95
         assert inl[wrong].mean() < 0.05
 
 
@@ -89,3 +89,16 @@ def test_bundle_adjustment_places_every_frame_of_wide_steps(wide_steps):
     assert met["center_error_max_frac_diameter"] < 0.02
     assert met["reprojection_rms_px"] < 0.6
     assert res.extras["track_stats"]["klt"]["tracks"] > 0
+
+
+def test_perspective_factorization_places_every_frame_of_wide_steps(wide_steps):
+    # Sturm-Triggs on the largest complete block (3 frames here), upgraded with the known
+    # intrinsics, then resection, intersection and short adjustments (measured 0.56 / 1.1 deg)
+    m = registry.get("factorization")
+    res = m.run(wide_steps, m.resolve({"camera_model": "perspective"}))
+    met = res.extras["metrics"]
+    assert met["frames_placed"] == 24
+    assert met["rotation_error_deg_mean"] < 1.0
+    assert met["rotation_error_deg_max"] < 2.5
+    assert met["center_error_max_frac_diameter"] < 0.02
+    assert met["reprojection_rms_px"] < 0.6

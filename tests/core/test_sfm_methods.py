@@ -32,10 +32,12 @@ def test_bundle_adjustment_run_writes_a_colmap_model(capture, tmp_path):
     res = m.run(capture, m.resolve({}))
     met = res.extras["metrics"]
     assert res.kind == "cameras" and len(res.cameras) == 60
-    # real KLT tracks without loop closure: looser than the numbers on ideal tracks
-    assert met["reprojection_rms_px"] < 1.0
-    assert met["rotation_error_deg_mean"] < 4.0
-    assert met["center_error_mean_frac_diameter"] < 0.03
+    # real tracks, KLT joined and closed around the orbit by SIFT matching (measured 0.33 mean,
+    # 0.65 max, 0.2 % centres, 0.58 px; KLT alone 1.9 mean, 4.6 max, 1.4 %, 0.69 px)
+    assert met["reprojection_rms_px"] < 0.8
+    assert met["rotation_error_deg_mean"] < 0.6
+    assert met["rotation_error_deg_max"] < 1.5
+    assert met["center_error_mean_frac_diameter"] < 0.005
     r = np.linalg.norm(res.points.points, axis=1)            # the sphere of radius 0.6 m
     assert abs(np.median(r) - 0.6) < 0.02
     json.dumps(res.extras["similarity"])
@@ -57,9 +59,10 @@ def test_factorization_run_on_the_orthographic_rig(tmp_path):
     met = res.extras["metrics"]
     assert all(c.model == "orthographic" for c in res.cameras)
     assert met["affine_rms_px"] < 2.0
-    # affine chains of resection / intersection drift over a 360 degree orbit of real KLT
-    # tracks (no loop closure); the 1 degree holds on ideal tracks (test_sfm_factorization)
-    assert met["rotation_error_deg_mean"] < 25.0
+    # affine chains of resection / intersection drift over a 360 degree orbit of real tracks
+    # (measured 4.5 mean with re-identification, 32 with KLT alone); the 1 degree holds
+    # on ideal tracks (test_sfm_factorization)
+    assert met["rotation_error_deg_mean"] < 8.0
     res.extras["write_model"](str(tmp_path / "sparse"))
 
 

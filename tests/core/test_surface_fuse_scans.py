@@ -71,7 +71,7 @@ def test_poisson_fusion_is_watertight_and_accurate(scans):
 def test_baked_texture_matches_the_captures(textured, scans):
     mesh, tex, m = textured
     assert tex.shape == (512, 512, 3)
-    assert set(m["texture"]["psnr_db"]) == {"view0", "view1", "view2", "view3"}
+    assert set(m["texture"]["psnr_db"]) == {f"view_{k:02d}/view{k}" for k in range(4)}
     assert m["texture"]["psnr_db_mean"] > 25.0
     assert m["texture"]["psnr_linear_peak_db_mean"] > 25.0
     assert m["texture"]["coverage"] > 0.9
@@ -83,7 +83,7 @@ def test_baked_texture_matches_the_captures(textured, scans):
     sel = covered & mask
     mse = np.mean((np.clip(out[sel], 0, 1) - img[sel]) ** 2)
     psnr = 10 * np.log10(img[sel].max() ** 2 / mse)
-    assert psnr == pytest.approx(m["texture"]["psnr_linear_peak_db"]["view0"], abs=0.01)
+    assert psnr == pytest.approx(m["texture"]["psnr_linear_peak_db"]["view_00/view0"], abs=0.01)
     assert psnr > 25.0
 
 
@@ -162,3 +162,16 @@ def test_scan_options_are_checked_before_anything_runs(tmp_path, capsys):
     assert main(["scan", "sphere", "--rig", "tof", "--method", "tof", "--views", "2",
                  "--out", str(out)]) == 2
     assert "needs --fuse" in capsys.readouterr().err and not out.exists()
+
+
+def test_fusion_memory_is_checked_before_more_views(scans, monkeypatch):
+    from scanlab.core.errors import MemoryLimitError
+    from scanlab.fused_scan import check_memory, resolve_options
+    cap = scans[1][0]
+    check_memory(cap, resolve_options("tof", fuse="tsdf"))  # 128^3 fits the default limit
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "16")
+    with pytest.raises(MemoryLimitError, match="TSDF volume"):
+        check_memory(cap, resolve_options("tof", fuse="tsdf"))  # 138^3 x 20 bytes = 50 MB
+    check_memory(cap, resolve_options("tof", fuse="tsdf", fuse_params={"resolution": 64}))
+    with pytest.raises(MemoryLimitError, match="Poisson grid"):
+        check_memory(cap, resolve_options("tof", fuse="poisson"))
