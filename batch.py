@@ -344,10 +344,10 @@ def _output_state(folder, expected_hash):
     return "foreign", meta
 
 
-def _write_meta(folder, kind, hash_, inputs, files, seconds):
+def _write_meta(folder, kind, hash_, inputs, files, seconds, cpu_seconds):
     from .core.io.atomic import atomic_write_bytes
     meta = {"format": FORMAT, "kind": kind, "hash": hash_, "inputs": inputs, "files": files,
-            "seconds": round(seconds, 3),
+            "seconds": round(seconds, 3), "cpu_s": round(cpu_seconds, 3),
             "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "host": socket.gethostname(), "pid": os.getpid()}  # which worker wrote it
     atomic_write_bytes(os.path.join(folder, META_FILE),
@@ -411,7 +411,7 @@ def capture_task(task, out, force=False):
         from .core.io.atomic import atomic_folder
         from .core.io.images import write_png
         with _BPY_LOCK:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             with atomic_folder(folder, overwrite=True, what="capture") as tmp:
                 api.capture(task["spec"], rig=task["kind"], out=tmp,
                             object_name=task["object_name"], settings=task["settings"],
@@ -423,7 +423,8 @@ def capture_task(task, out, force=False):
                           cap.image(cap.frames_of(cap.camera().name)[0]), srgb=True)
                 inputs = {k: task[k] for k in ("spec", "object_name", "kind", "settings")}
                 _write_meta(tmp, "capture", task["hash"], inputs,
-                            [f for f in _walk_files(tmp) if f != META_FILE], seconds)
+                            [f for f in _walk_files(tmp) if f != META_FILE], seconds,
+                            time.process_time() - cpu0)
         return dict(info, status="done", seconds=round(seconds, 3))
     except Exception as err:  # reported in the summary; the rest of the plan goes on
         return dict(info, error=_error_text(err))
@@ -460,7 +461,7 @@ def method_task(run, capture_info, out, force=False):
                                "(a shared file system)")
         cap = Capture.load(capture_info["folder"])
         m = registry.get(run["method"])
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         with atomic_folder(folder, overwrite=True, what="output folder") as tmp:
             extra = {"capture_s": capture_info["seconds"]} if capture_info["seconds"] else {}
             summary = api._run_and_save(cap, m, run["values"], tmp, None, None, extra)
@@ -468,7 +469,7 @@ def method_task(run, capture_info, out, force=False):
             seconds = time.perf_counter() - t0
             _write_meta(tmp, "run", run["hash"],
                         {"capture": capture_info["hash"], "method": run["method"],
-                         "params": run["values"]}, files, seconds)
+                         "params": run["values"]}, files, seconds, time.process_time() - cpu0)
         return dict(info, status="done", metrics=_read_metrics(folder), seconds=round(seconds, 3))
     except Exception as err:  # reported in the summary; the rest of the plan goes on
         return dict(info, error=_error_text(err))

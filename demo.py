@@ -157,6 +157,13 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
         figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
         if res.kind == "normals":
             figures += _normal_figures(folder, kind, name, res, cap)
+        if res.kind == "cameras" and res.extras.get("tracks") is not None:
+            from .core.sfm.tracking import track_plot_image
+            every = max(1, len(cap.frames) // 12)
+            figures.append((f"{name}: tracks through every {every}th frame (red: long-lived)",
+                            save_figure(folder, f"{kind}_{name}_tracks", track_plot_image(
+                                res.extras["tracks"], cap.cameras[0].width,
+                                cap.cameras[0].height, every, cap.image(0)))))
         surf = met.get("surface", {})
         row = {"method": name, "result": res.kind,
                "accuracy (% diag)": 100 * surf.get("accuracy_rel", float("nan")),

@@ -1,11 +1,18 @@
-"""``scanlab batch`` on a LocalCluster of 2 workers against the same tasks one after another.
+"""``scanlab batch`` on a LocalCluster of 2 workers against the same scans one after another.
 
 The plan: 3 objects (sphere, cup, suzanne) x 2 stereo rigs (parallel, toed-in) x 4 methods
-(ssd, sad, census, dp): 6 captures and 24 runs. Both sides are a fresh ``scanlab batch``
-process on an empty output folder: ``--workers 0`` runs every task in that one process in
-order (Cycles and numba on every core), ``--workers 2`` on the embedded LocalCluster (issue 12
-target: at most 0.65x the sequential wall time). Order ABBA, so that a drift of the machine's
-load hits both sides alike; the load average is printed beside each time.
+(ssd, sad, census, dp): 24 scans. Three ways, each a fresh process on an empty folder:
+
+- ``scans``: the 24 scans one after another in one process, as a script without batch does
+  them (``api.scan`` per object, rig and method: a capture each; no scene.blend);
+- ``tasks``: ``scanlab batch --workers 0``: the plan's 6 captures and 24 runs in one process,
+  one after another (each capture shared by its 4 methods; Cycles and numba on every core);
+- ``dask``: ``scanlab batch --workers 2``: the same tasks on the embedded LocalCluster.
+
+Issue 12's target: ``dask`` at most 0.65x the sequential wall time. Each time is printed with
+the load average and the CPU seconds of the process tree (``os.wait4`` of the child): on a
+shared machine wall times follow the CPU share the scheduler grants, the CPU seconds do not.
+Order dask, tasks, scans, tasks, dask, so that a drift of the load hits each side alike.
 
 Run: ``NUMBA_CACHE_DIR=.cache/numba .venv/bin/python -m bench batch``.
 """
@@ -43,6 +50,19 @@ name = "census"
 name = "dp"
 """
 
+# the scans of a plan one after another with api.scan (what a user does without batch)
+SCANS = """
+import os, sys
+from scanlab import api
+from scanlab.batch import load_plan
+plan, out = load_plan(sys.argv[1]), sys.argv[2]
+for r in plan["runs"]:
+    c = plan["captures"][r["capture"]]
+    api.scan(c["spec"], rig=c["kind"], method=r["method"], save_blend=False,
+             overrides={**c["settings"], **r["parameters"]},
+             out=os.path.join(out, r["object"], r["rig"], r["folder"]))
+"""
+
 
 def _plan(path, objects, **size):
     with open(path, "w") as f:
@@ -50,20 +70,34 @@ def _plan(path, objects, **size):
     return path
 
 
-def _batch(plan, out, workers):
-    """Wall time of one ``scanlab batch`` process; checks every run succeeded."""
-    cmd = [sys.executable, "-m", "scanlab.cli", "batch", plan, "--out", out,
-           "--workers", str(workers)]
+def _timed(cmd):
+    """Wall and CPU seconds (user + system, the child and its reaped children) of ``cmd``."""
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT,
+                            text=True)
+    output = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)
     seconds = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{output[-3000:]}")
+    return seconds, usage.ru_utime + usage.ru_stime, load
+
+
+def _batch(plan, out, workers):
+    times = _timed([sys.executable, "-m", "scanlab.cli", "batch", plan, "--out", out,
+                    "--workers", str(workers)])
     with open(os.path.join(out, "summary.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 24 and all(r["status"] == "done" for r in rows), rows
-    return seconds, load
+    return times
+
+
+def _scans(plan, out):
+    times = _timed([sys.executable, "-c", SCANS, plan, out])
+    assert len([d for d, _, files in os.walk(out) if "metrics.json" in files]) == 24
+    return times
 
 
 def main(width=160, height=120, samples=8):
@@ -76,18 +110,25 @@ def main(width=160, height=120, samples=8):
         _batch(_plan(os.path.join(work, "warm.toml"), OBJECTS, w=32, h=24, samples=1),
                os.path.join(work, "warm"), 0)
         print(f"plan: 3 objects x 2 stereo rigs x 4 methods (ssd, sad, census, dp), "
-              f"{width}x{height}, {samples} samples: 6 captures, 24 runs; {os.cpu_count()} cores")
-        times = {0: [], 2: []}
-        for i, workers in enumerate((0, 2, 2, 0)):
+              f"{width}x{height}, {samples} samples: 24 scans (6 captures + 24 runs in batch); "
+              f"{os.cpu_count()} cores")
+        label = {"dask": "batch, LocalCluster of 2 workers", "tasks": "batch --workers 0",
+                 "scans": "24 x api.scan, one after another"}
+        times = {k: [] for k in label}
+        for i, side in enumerate(("dask", "tasks", "scans", "tasks", "dask")):
             out = os.path.join(work, f"out{i}")
-            seconds, load = _batch(plan, out, workers)
-            times[workers].append(seconds)
-            side = "sequential (--workers 0)" if workers == 0 else "LocalCluster, 2 workers"
-            print(f"  {side:<26} {seconds:7.1f} s   (load average {load:.1f} at start)")
+            if side == "scans":
+                wall, cpu, load = _scans(plan, out)
+            else:
+                wall, cpu, load = _batch(plan, out, 2 if side == "dask" else 0)
+            times[side].append(wall)
+            print(f"  {label[side]:<34} {wall:7.1f} s wall, {cpu:6.1f} s CPU   "
+                  f"(load average {load:.1f} at start)", flush=True)
             shutil.rmtree(out, ignore_errors=True)
-        seq, par = sum(times[0]) / 2, sum(times[2]) / 2
-        print(f"  mean: sequential {seq:.1f} s, LocalCluster {par:.1f} s: {par / seq:.2f}x "
-              f"the sequential wall time (target <= 0.65x)")
+        mean = {k: sum(v) / len(v) for k, v in times.items()}
+        print(f"  dask / scans one after another: {mean['dask'] / mean['scans']:.2f}x; "
+              f"dask / the same tasks one after another: {mean['dask'] / mean['tasks']:.2f}x "
+              f"(target <= 0.65x)")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -6,10 +6,15 @@ desk (and a back wall). The top and bottom bands of the image must see only refe
 
 1. Shadow time per pixel: with ``I_mid = (I_max + I_min) / 2`` (per pixel, so texture does not
    matter), the time the pixel's intensity falls through ``I_mid`` on its way into the shadow,
-   interpolated linearly between frames.
+   interpolated linearly between frames (or, ``ramp_fit``, crossing a line fitted to the
+   entry ramp's frames). ``I_max`` is the lit level of the ``local_frames`` frames before the
+   entry: the light the desk and wall reflect onto the object fades while the shadow crosses
+   them first, so the sequence's maximum can be older and brighter.
    Pixels the lamp does not light directly (attached shadow; their intensity only follows the
    indirect light of the desk) have a small ``I_max - I_min`` relative to ``I_max`` and are
-   masked (``min_relative_contrast``), as are pixels of low absolute contrast.
+   masked (``min_relative_contrast``), as are pixels of low absolute contrast and pixels whose
+   entry takes far longer than the median pixel's (``max_entry_factor``: they straddle an
+   occluding contour and see the object and the background enter the shadow at two times).
 2. Per frame ``t`` and reference plane: the band pixels seeing that plane, at their points on
    it, with shadow times within ``edge_window`` frames of ``t``; a least-squares linear model
    of the shadow time over the plane's 2D coordinates (one robust re-fit) gives the shadow

@@ -34,10 +34,11 @@ _TRACKING = (
 register(Method(
     name="factorization", family="sfm", rigs=("orbit",), result="cameras",
     params=_TRACKING + (
-        Param("camera_model", str, "affine", "affine: Tomasi-Kanade with the metric upgrade "
+        Param("camera_model", str, "auto", "affine: Tomasi-Kanade with the metric upgrade "
               "(orthographic or distant cameras); perspective: Sturm-Triggs iterated "
               "projective depths on the largest complete block, upgraded with the intrinsics, "
-              "then resection and intersection", choices=("affine", "perspective")),
+              "then resection and intersection; auto: affine on the orthographic rig, "
+              "perspective otherwise", choices=("auto", "affine", "perspective")),
     ),
     run=run_factorization, label="Factorization (Tomasi-Kanade / Sturm-Triggs)",
     summary="KLT tracks, affine factorization of the measurement matrix (rank-3 SVD) with the "

@@ -3,9 +3,12 @@
 The first frame and the first later frame with enough parallax give the essential matrix
 (``cv2.findEssentialMat``, RANSAC) and the relative pose (``cv2.recoverPose``); their common
 tracks are triangulated. Every further frame is placed by PnP with RANSAC
-(``cv2.solvePnPRansac``) on the tracks already triangulated, new tracks are triangulated as
-soon as two placed views with enough parallax see them, and a short bundle adjustment every few
-frames keeps the drift down.
+(``cv2.solvePnPRansac``) on the tracks already triangulated: next is the sequence neighbour of
+a placed frame that sees the most of them (any frame when no neighbour can be placed), a pose
+counts when enough of those points agree with it, and a frame that fails is tried again once
+others have added points. New tracks are triangulated as soon as two placed views with enough
+parallax see them; a short bundle adjustment after each of the first frames and then every few
+keeps the drift down.
 """
 
 import cv2

@@ -1,14 +1,15 @@
-"""Feature re-identification: descriptors matched between frames join and verify the KLT tracks.
+"""Feature re-identification: SIFT matches between frames join, verify and extend KLT tracks.
 
 KLT follows a corner from one frame to the next and loses it at an occlusion, a large step or a
-change of appearance; the same surface point is then seen again, as another track or by no
-track, frames later (after an occlusion, or across the seam of a closed orbit). Here every
-observation of every track, plus SIFT keypoints where no track runs, gets an upright SIFT
-descriptor. Descriptors are matched between frames close in the sequence and between key frames
-all around it (Lowe's ratio test, mutual best matches); each frame pair's matches and its common
-KLT tracks are verified together by the epipolar geometry (essential matrix with RANSAC when the
-intrinsics are known, fundamental matrix otherwise). The verified links are the edges of a graph
-over observations; its connected components (union-find in numba) are the new tracks. A
+change of appearance; and at large steps a track can slide onto other texture while passing the
+forward-backward check. The same surface point is seen again frames later (after an occlusion,
+from the other side of the object, across the seam of a closed orbit). Here every frame gets
+SIFT keypoints (RootSIFT descriptors); a keypoint on a KLT observation stands for it. Keypoints
+are matched between frames close in the sequence and between key frames all around it (Lowe's
+ratio test, mutual best matches). Each frame pair's matches, together with its frame-to-frame
+KLT steps, are verified by the epipolar geometry (essential matrix when the intrinsics are
+known, fundamental matrix otherwise; OpenCV's USAC). The verified links are the edges of a
+graph over observations; its connected components (union-find in numba) are the new tracks. A
 component that holds two observations in one frame is ambiguous there and loses both.
 """
 
@@ -119,17 +120,19 @@ def verify_pair(xa, xb, K=None, threshold_px=1.0):
         return np.zeros(n, bool)
     xa = np.ascontiguousarray(xa, np.float64)
     xb = np.ascontiguousarray(xb, np.float64)
-    if K is not None:
+    try:
         # USAC (locally optimized RANSAC): more inliers than plain RANSAC, several times faster
-        E, mask = cv2.findEssentialMat(xa, xb, np.asarray(K, np.float64),
-                                       method=cv2.USAC_DEFAULT, prob=0.999,
-                                       threshold=float(threshold_px))
-        if E is None or E.shape != (3, 3):
-            return np.zeros(n, bool)
-    else:
-        Fm, mask = cv2.findFundamentalMat(xa, xb, cv2.USAC_DEFAULT, float(threshold_px), 0.999)
-        if Fm is None or Fm.shape != (3, 3):
-            return np.zeros(n, bool)
+        if K is not None:
+            model, mask = cv2.findEssentialMat(xa, xb, np.asarray(K, np.float64),
+                                               method=cv2.USAC_DEFAULT, prob=0.999,
+                                               threshold=float(threshold_px))
+        else:
+            model, mask = cv2.findFundamentalMat(xa, xb, cv2.USAC_DEFAULT, float(threshold_px),
+                                                 0.999)
+    except cv2.error:           # USAC asserts when no sample gives a model (degenerate matches)
+        return np.zeros(n, bool)
+    if model is None or model.shape != (3, 3) or mask is None:
+        return np.zeros(n, bool)
     return mask.ravel() > 0
 
 
@@ -175,8 +178,6 @@ def connected_components(n, edges):
             count += 1
         out[i] = label[r]
     return out
-
-
 
 
 def link_tracks(tracks, images, K=None, window=3, key_every=0, ratio=0.8, threshold_px=1.0,

@@ -317,7 +317,10 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     tr = _track(capture, params, subrange(progress, 0.0, 0.7), cancelled,
                 K if known and not ortho else None)
     check_cancelled(cancelled)
-    if params["camera_model"] == "perspective":
+    model = params["camera_model"]
+    if model == "auto":
+        model = "affine" if ortho else "perspective"
+    if model == "perspective":
         if ortho:
             raise InputError("the perspective (Sturm-Triggs) factorization needs a perspective "
                              "camera; use camera_model=affine on the orthographic rig")

@@ -71,11 +71,12 @@ def presmooth(images, sigma_px=1.0):
 
     Returns
     -------
-    list of (H, W) float32 arrays
+    list of (H, W) arrays: uint8 frames stay uint8, others become float32
     """
     if sigma_px <= 0:
         return list(images)
-    return [cv2.GaussianBlur(np.asarray(im, np.float32), (0, 0), float(sigma_px))
+    return [cv2.GaussianBlur(im if np.asarray(im).dtype == np.uint8 else
+                             np.asarray(im, np.float32), (0, 0), float(sigma_px))
             for im in images]
 
 
@@ -214,3 +215,42 @@ def track_plot_rows(tracks, every=1):
     ok = np.all(np.isfinite(sub), axis=2)
     fi, ti = np.nonzero(ok)
     return np.column_stack([fr[fi], ti, sub[fi, ti, 0], sub[fi, ti, 1]]).astype(np.float64)
+
+
+def track_plot_image(uv, width, height, every=1, background=None):
+    """The lecture's track plot as an image: each track as a line through its positions in
+    every ``every``-th frame, coloured by how many frames it lasts (blue short, red long).
+
+    Parameters
+    ----------
+    uv : (F, T, 2) track matrix (pixels, NaN missing)
+    width, height : int
+        Image size (pixels).
+    every : int
+        Frame step of the plot (the lecture's: every 50th frame of 800).
+    background : (H, W) or (H, W, 3) float image in [0, 1], optional
+        Drawn dimmed under the tracks (e.g. the first frame).
+
+    Returns
+    -------
+    (H, W, 3) float32 RGB image in [0, 1]
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    canvas = np.zeros((int(height), int(width), 3), np.uint8)
+    if background is not None:
+        bg = np.asarray(background, np.float64)
+        bg = bg[..., :3].mean(axis=2) if bg.ndim == 3 else bg
+        canvas[:] = (np.clip(bg, 0, 1) ** (1 / 2.2) * 80).astype(np.uint8)[..., None]
+    sub = uv[::max(1, int(every))]
+    seen = np.all(np.isfinite(sub), axis=2)
+    lengths = np.all(np.isfinite(uv), axis=2).sum(axis=0)
+    bins = np.minimum((8 * lengths / max(1, lengths.max())).astype(int), 7)
+    colors = cv2.applyColorMap(np.linspace(0, 255, 8).astype(np.uint8)[:, None],
+                               cv2.COLORMAP_JET)[:, 0]
+    for b in range(8):                                    # one polyline call per colour
+        lines = [np.rint(sub[seen[:, t], t] * 4).astype(np.int32)
+                 for t in np.nonzero((bins == b) & (seen.sum(axis=0) >= 2))[0]]
+        if lines:
+            cv2.polylines(canvas, lines, False, tuple(int(c) for c in colors[b]), 1,
+                          cv2.LINE_AA, shift=2)
+    return canvas[..., ::-1].astype(np.float32) / 255.0

@@ -79,3 +79,15 @@ def test_bundle_adjustment_places_every_rendered_frame(demo_orbit):
     assert met["center_error_max_frac_diameter"] < 0.01
     assert met["reprojection_rms_px"] < 0.6
     assert min(res.extras["track_stats"]["alive"]) > 50        # tracks in every frame
+
+
+def test_perspective_factorization_places_every_rendered_frame(demo_orbit):
+    from scanlab.core import registry
+    m = registry.get("factorization")
+    res = m.run(demo_orbit, m.resolve({"camera_model": "perspective"}))
+    met = res.extras["metrics"]
+    assert met["frames_placed"] == 24
+    # Sturm-Triggs start extended by resection and short adjustments (measured 0.23 / 0.49)
+    assert met["rotation_error_deg_mean"] < 0.5
+    assert met["rotation_error_deg_max"] < 1.0
+    assert met["center_error_max_frac_diameter"] < 0.01

@@ -43,6 +43,8 @@ def test_verify_pair_rejects_wrong_matches():
         inl = verify_pair(xa, xb, K, threshold_px=1.5)
         assert inl[~wrong].mean() > 0.95
         assert inl[wrong].mean() < 0.05
+        same = np.tile([[10.0, 20.0]], (20, 1))              # degenerate: no model, no error
+        assert not verify_pair(same, same + 1.0, K).any()
 
 
 @pytest.fixture(scope="module")

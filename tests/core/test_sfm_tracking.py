@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from scanlab.core.errors import InputError
-from scanlab.core.sfm.tracking import filter_tracks, track_features, track_plot_rows
+from scanlab.core.sfm.tracking import (filter_tracks, presmooth, track_features,
+                                       track_plot_image, track_plot_rows)
 
 
 @pytest.fixture(scope="module")
@@ -64,3 +65,28 @@ def test_bad_sequences_raise():
     bad[3, 3] = np.nan
     with pytest.raises(InputError, match="NaN"):
         track_features([bad, bad])
+
+
+def test_presmooth_removes_white_noise_and_keeps_the_type():
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.5, 0.1, (64, 64)).astype(np.float32)
+    out = presmooth([noise], 1.0)[0]
+    assert out.dtype == np.float32
+    # a unit Gaussian blur passes 1 / (4 pi sigma^2) of white noise's variance
+    assert out[8:-8, 8:-8].std() == pytest.approx(0.1 / np.sqrt(4 * np.pi), rel=0.15)
+    u8 = presmooth([(noise * 255).astype(np.uint8)], 1.0)[0]
+    assert u8.dtype == np.uint8 and abs(float(u8.mean()) - 127.5) < 3
+    assert presmooth([noise], 0.0)[0] is noise
+
+
+def test_track_plot_image_draws_the_tracks_through_the_sampled_frames():
+    uv = np.full((5, 2, 2), np.nan)
+    uv[:, 0] = [[10.0, 10.0], [20.0, 10.0], [30.0, 10.0], [40.0, 10.0], [50.0, 10.0]]
+    uv[1:3, 1] = [[10.0, 30.0], [12.0, 30.0]]             # seen in frames 1, 2 only
+    img = track_plot_image(uv, 64, 40, every=2)
+    assert img.shape == (40, 64, 3) and img.dtype == np.float32
+    assert img[10, 15:45].sum(axis=1).min() > 0.3          # frames 0, 2, 4 joined by a line
+    assert img[30].max() == 0                              # one sampled point: no line
+    assert img[20].max() == 0 and img[:, 58:].max() == 0
+    long_red = img[10, 30]
+    assert long_red[0] > long_red[2]                       # the long track is red
