@@ -419,8 +419,9 @@ def capture_task(task, out, force=False):
                 seconds = time.perf_counter() - t0
                 from .core.capture import Capture
                 cap = Capture.load(tmp)
-                write_png(os.path.join(tmp, "preview.png"),
-                          cap.image(cap.frames_of(cap.camera().name)[0]), srgb=True)
+                frames = cap.frames_of(cap.camera().name) or range(len(cap.frames))
+                if len(frames):  # the summary's picture of the capture: its first image
+                    write_png(os.path.join(tmp, "preview.png"), cap.image(frames[0]), srgb=True)
                 inputs = {k: task[k] for k in ("spec", "object_name", "kind", "settings")}
                 _write_meta(tmp, "capture", task["hash"], inputs,
                             [f for f in _walk_files(tmp) if f != META_FILE], seconds,
@@ -604,10 +605,16 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
         if progress:
             progress(done / max(total, 1), f"{done}/{total} tasks ({failed} failed): {what}")
 
-    if progress:
-        progress(0.0, f"0/{total} tasks ({len(runs) - len(todo_runs)} runs up to date)")
+    def start():  # after the cluster's address lines, so that they do not break the bar
+        if progress:
+            progress(0.0 if total else 1.0,
+                     f"0/{total} tasks ({len(runs) - len(todo_runs)} runs up to date)")
+
     try:
-        if total and workers == 0:
+        if not total:
+            start()
+        elif workers == 0:
+            start()
             for i in todo_caps:
                 cap_results[i] = capture_task(captures[i], out, force)
                 tick(cap_results[i], f"capture {captures[i]['object']}/{captures[i]['rig']}")
@@ -615,9 +622,9 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
                 r = runs[i]
                 run_results[i] = method_task(r, cap_results[r["capture"]], out, force)
                 tick(run_results[i], f"{r['object']}/{r['rig']}/{r['folder']}")
-        elif total:
+        else:
             _run_on_dask(plan, out, force, scheduler, workers, cap_results, run_results,
-                         todo_caps, todo_runs, tick, log)
+                         todo_caps, todo_runs, start, tick, log)
     finally:  # also after Ctrl-C: the cluster is closed by then, its workers gone
         _clean_partials(out, plan)
     write_summary(out, run_results)
@@ -625,7 +632,7 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
 
 
 def _run_on_dask(plan, out, force, scheduler, workers, cap_results, run_results, todo_caps,
-                 todo_runs, tick, log):
+                 todo_runs, start, tick, log):
     from distributed import Client, as_completed
     captures, runs = plan["captures"], plan["runs"]
     cluster = None
@@ -640,6 +647,7 @@ def _run_on_dask(plan, out, force, scheduler, workers, cap_results, run_results,
                              "--nthreads 1'") from None
         log(f"Dask scheduler {scheduler}: {len(client.scheduler_info()['workers'])} workers")
     log(_dashboard_text(client))
+    start()
     try:
         what = {}
         cap_futures = {}

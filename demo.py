@@ -157,10 +157,11 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
         figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
         if res.kind == "normals":
             figures += _normal_figures(folder, kind, name, res, cap)
-        if res.kind == "cameras" and res.extras.get("tracks") is not None:
+        if res.kind == "cameras" and res.extras.get("tracks") is not None and \
+                not any(f[0].startswith("tracks") for f in figures):   # once per section
             from .core.sfm.tracking import track_plot_image
             every = max(1, len(cap.frames) // 12)
-            figures.append((f"{name}: tracks through every {every}th frame (red: long-lived)",
+            figures.append((f"tracks, sampled every {every} frames (red: long-lived)",
                             save_figure(folder, f"{kind}_{name}_tracks", track_plot_image(
                                 res.extras["tracks"], cap.cameras[0].width,
                                 cap.cameras[0].height, every, cap.image(0)))))

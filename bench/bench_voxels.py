@@ -85,7 +85,8 @@ def main():
     for sil in (True, False):
         def run():
             cand = carve_silhouettes(views, origin, vs, dims, conservative=False) if sil else None
-            return color_voxels(views, origin, vs, dims, cand, 0.02, 2, sil, True, True)
+            return color_voxels(views, origin, vs, dims, cand, 0.07, 2, sil, True, False,
+                                relative=True, trim=0.25)
         t, (occ, _, info) = _best(run, repeat=1)
         print(f"  {dims} = {n / 1e6:.2f} M voxels, silhouettes {'on ' if sil else 'off'}: "
               f"{t:7.3f} s {_cpu()}, {info['tested']} photo-tested, {int(occ.sum())} coloured")
@@ -98,6 +99,30 @@ def main():
         t, g = _best(lambda: m.run(cap, m.resolve({"resolution": res})), repeat=1)
         print(f"  {res}^3: {t:7.3f} s {_cpu()}, {g.extras['passes']} passes, carved "
               f"{g.extras['carved']}")
+    bench_import()
+
+
+def bench_import(target=1_000_000):
+    """Blender import of a grid with about ``target`` surface voxels (issue: 1 M in < 2 s),
+    split into the surface extraction (core) and building the object (bpy)."""
+    try:
+        from scanlab.addon import importers, scene
+    except ImportError:
+        print("import of 1 M voxels: bpy is not available, skipped")
+        return
+    from scanlab.core.results import VoxelGrid
+    n = int(np.ceil(np.sqrt(target / 6.0))) + 2  # a cube's surface: 6 faces of n^2 voxels
+    occ = np.zeros((n + 2,) * 3, bool)
+    occ[1:-1, 1:-1, 1:-1] = True
+    cols = np.random.default_rng(0).random(occ.shape + (3,), np.float32)
+    grid = VoxelGrid(occ, np.zeros(3), 0.01, cols)
+    scene.reset_scene()
+    t, sp = _best(grid.surface_points, repeat=2)
+    t_surface = t
+    t, obj = _best(lambda: importers.import_result(grid, "bench voxels"), repeat=2)
+    print(f"import of {len(sp.points) / 1e6:.2f} M surface voxels (grid {occ.shape}): "
+          f"{t:6.3f} s {_cpu()}, of which surface extraction {t_surface:6.3f} s "
+          "(target: 1 M voxels < 2 s)")
 
 
 if __name__ == "__main__":

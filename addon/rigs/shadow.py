@@ -11,17 +11,20 @@ from the viewing direction: a shadow plane contains the stick's axis, and with t
 along the line of sight the camera rays would meet the planes at 10-15 degrees (every error
 of a plane or a shadow time magnified 4-5 times in depth); turned by 45 degrees they meet at
 45-55. Each frame moves the stick across its axis so that the leading shadow edge sweeps the
-object (its box, with :data:`SWEEP_MARGIN` either side), the edge crossing the desk and the
-wall meanwhile. Frame keys ``step`` and ``stick_location`` (world, ground truth only; the axis
+object, from before its shadow plane reaches the first vertex to after it leaves the last
+(:data:`SWEEP_MARGIN` of that travel either side), the edge crossing the desk and the wall
+meanwhile. Frame keys ``step`` and ``stick_location`` (world, ground truth only; the axis
 is ``rig_params.stick_axis``). The desk and wall planes go to ``rig_params.reference_planes``.
 """
+
 import math
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, NAME_PROP, look_matrix, new_camera, new_light, rig_cameras
+from . import (DERIVED_PROP, NAME_PROP, look_matrix, new_camera, new_light, rig_cameras,
+               target_points)
 from . import _active
 
 ELEVATION_DEG = 30.0
@@ -75,19 +78,15 @@ def build(root, target, settings):
     axis = np.array([-math.sin(beta), math.cos(beta), 0.0])
     across = np.array([math.cos(beta), math.sin(beta), 0.0])  # the stick's travel
     # the sweep spends its frames on the object: the stick's offset (along ``across``, rig
-    # frame) whose leading edge's shadow plane passes through each corner of the object's
-    # box, plus a margin; frames outside that range would only cut the time resolution
+    # frame) whose leading edge's shadow plane passes through each of the object's vertices,
+    # plus a margin; frames outside that range would only cut the time resolution
     L = lamp_local
-    offsets = []
-    for cx in (lo[0], hi[0]):
-        for cy in (lo[1], hi[1]):
-            for cz in (lo[2], hi[2]):
-                X = np.array([cx, cy, cz]) - centre
-                if X[2] < h - 1e-6 * radius:
-                    s = (L[2] - h) / (L[2] - X[2])
-                    offsets.append(L @ across + s * ((X - L) @ across) - w / 2)
-    span = max(offsets) - min(offsets)
-    s0, s1 = min(offsets) - SWEEP_MARGIN * span, max(offsets) + SWEEP_MARGIN * span
+    X = target_points(target) - centre
+    X = X[X[:, 2] < h - 1e-6 * radius]
+    k = (L[2] - h) / (L[2] - X[:, 2])
+    offsets = L @ across + k * ((X - L) @ across) - w / 2
+    span = float(offsets.max() - offsets.min())
+    s0, s1 = offsets.min() - SWEEP_MARGIN * span, offsets.max() + SWEEP_MARGIN * span
     root[DERIVED_PROP] = {"distance": d, "radius": radius, "stick_height": float(h),
                           "stick_width": float(w), "stick_offset0": float(s0),
                           "stick_offset1": float(s1), "stick_axis": axis.tolist(),

@@ -37,9 +37,10 @@ PARAMS = (
           "ambient (image units)", min=0.0),
     Param("max_width", int, 12, "drop runs wider than this (pixels): reflections, the sheet "
           "seen edge-on", min=1, max=1000),
-    Param("normalize", bool, True, "divide each frame's residual by the ambient image (an "
+    Param("normalize", bool, False, "divide each frame's residual by the ambient image (an "
           "albedo estimate) before finding the centres, so surface texture under the stripe "
-          "does not pull them; needs a lit ambient (room light)"),
+          "does not pull them; needs a well-lit ambient: under the rig's dim room light the "
+          "division inflates dark pixels and the threshold then drops most of the stripe"),
     Param("direction", str, "auto", "search the stripe along rows or columns (auto: across "
           "the sheet's image line)", choices=("auto", "rows", "columns")),
     Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "

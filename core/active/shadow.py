@@ -313,12 +313,18 @@ def shadow_planes(capture, cam, ts, params):
         origin, e1, e2 = plane_basis(pl)
         Q = np.stack([(X[on] - origin) @ e1, (X[on] - origin) @ e2], axis=1)
         order = np.argsort(times[on])
-        per_plane.append((origin, e1, e2, Q[order], times[on][order]))
+        rows = vs[on][order]
+        per_plane.append((origin, e1, e2, Q[order], times[on][order], rows,
+                          max(3, len(np.unique(rows)) // 2)))
     win = params.get("edge_window", 2.0)
     for t in range(T):
         lines = []
-        for origin, e1, e2, Q, tj in per_plane:
+        for origin, e1, e2, Q, tj, rows, min_rows in per_plane:
             a, b = np.searchsorted(tj, [t - win, t + win])
+            # a line seen over a few rows only (leaving the image at a side) fixes the
+            # plane badly, above all without the lamp
+            if len(np.unique(rows[a:b])) < min_rows:
+                continue
             q = edge_line(Q[a:b], tj[a:b], t)
             if q is not None:
                 lines.append(origin + q[:, :1] * e1 + q[:, 1:] * e2)

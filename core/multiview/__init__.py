@@ -34,13 +34,13 @@ _GRID = (
     Param("mesh", bool, False, "also build a coloured marching-cubes mesh (extras['mesh'])"),
 )
 
-def _photo(threshold):
+def _photo(threshold, min_views):
     return (
         Param("threshold", float, threshold, "photo-consistency: largest standard deviation "
               "over the cameras of a voxel's colour for it to stay, as a fraction of its mean "
               "brightness (with relative=false: in linear radiance)", min=0.0, max=10.0),
-        Param("min_views", int, 2, "cameras that must see a voxel before its colours are "
-              "judged", min=1, max=1000),
+        Param("min_views", int, min_views, "cameras that must see a voxel before its colours "
+              "are judged (more resist carving on thin evidence)", min=1, max=1000),
         Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
               "silhouette (and ignore background pixels)"),
         Param("best_match", bool, True, "judge each camera by its footprint pixel closest to "
@@ -78,21 +78,21 @@ register(Method(
     summary="Seitz-Dyer voxel colouring: one near-to-far sweep in layers of distance from the "
             "cameras' convex hull, occlusion bitmaps, colour-variance test; cameras must all "
             "lie on one side of the object (e.g. a ring above it)",
-    params=_GRID + _photo(0.15),
+    params=_GRID + _photo(0.15, 2),
     run=voxel_coloring))
 
 register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
             "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _photo(0.25) + (
-        Param("max_passes", int, 10, "passes of six sweeps at most (stops earlier when a pass "
+    params=_GRID + _photo(0.23, 3) + (
+        Param("max_passes", int, 20, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "
               "this far behind it, seen from the grid centre (degrees)", min=0.0, max=60.0),
         Param("dilate", float, 0.0, "grow the silhouette tests of the starting visual hull by "
               "this many pixels", min=0.0, max=64.0),
-        Param("max_view_angle_deg", float, 75.0, "consult only the cameras within this angle "
+        Param("max_view_angle_deg", float, 60.0, "consult only the cameras within this angle "
               "of the carved model's outward normal at a voxel (grazing views see other "
               "surface points than the voxel stands for; 180 = every camera)",
               min=10.0, max=180.0),

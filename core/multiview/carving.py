@@ -7,9 +7,18 @@ voxels already passed are exactly the ones that may occlude the current plane fr
 footprints of the surface voxels that survive a plane are marked in those cameras' occlusion
 maps (one bit per pixel, cleared at the start of each sweep). A surface voxel of the plane
 (occupied, with an empty 6-neighbour) seen by at least ``min_views`` of the active cameras
-whose colours there differ by more than ``threshold`` (standard deviation over cameras) is
-carved. Sweeps repeat until a whole pass carves nothing (or ``max_passes``); what remains is
-the photo hull, contained in the visual hull it started from.
+whose colours there differ by more than ``threshold`` (standard deviation over cameras, by
+default relative to the voxel's brightness, the farthest ``trim`` share of the cameras left out
+as outliers: see ``_photo.consistency``) is carved. A camera judges a voxel only when it lies
+within ``max_view_angle_deg`` of the model's outward normal there (the mean direction of the
+empty voxels around it): at grazing views the centre of a voxel that the surface merely cuts
+projects onto surface points far from the one it stands for, and on a rendered cup those views
+alone carved a tenth of its outer wall. Sweeps repeat until a whole pass carves nothing (or
+``max_passes``); what remains is the photo hull, contained in the visual hull it started from.
+
+A wrongly carved surface voxel exposes the voxel behind it, which the cameras see at the
+wrong depth and so carve as well: errors cascade. ``min_views`` above 2 damps the cascade,
+since the voxels at the bottom of a narrow hole are seen by few cameras.
 """
 
 import math
@@ -133,11 +142,10 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
     return carved
 
 
-def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
-                use_silhouettes=True, max_passes=10, min_angle_deg=10.0, best_match=True,
-                chroma=True, max_ratio=3.0, max_view_angle_deg=90.0, relative=False, trim=0.0,
-                progress=None,
-                cancelled=None):
+def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
+                use_silhouettes=True, max_passes=20, min_angle_deg=10.0, best_match=True,
+                chroma=False, max_ratio=3.0, max_view_angle_deg=60.0, relative=True, trim=0.25,
+                progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters
@@ -150,7 +158,8 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
         Centre of voxel (0, 0, 0) (metres).
     voxel_size : float
     threshold : float
-        Largest colour standard deviation over the cameras of a kept voxel (linear radiance).
+        Largest colour standard deviation over the cameras of a kept voxel (a fraction of
+        its brightness with ``relative``, else linear radiance).
     min_views : int
         A surface voxel is judged only when at least this many active cameras see it.
     use_silhouettes : bool
@@ -170,6 +179,13 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.04, min_views=2,
         Compare brightness-normalised colours (see ``_photo.consistency``).
     max_ratio : float
         With ``chroma``: largest brightness ratio between cameras of a kept voxel.
+    max_view_angle_deg : float
+        A camera judges a voxel only within this angle of the model's outward normal there
+        (degrees; 180 = every camera).
+    relative : bool
+        ``threshold`` is a fraction of the voxel's mean brightness.
+    trim : float
+        Share of a voxel's cameras left out of its test as outliers.
 
     Returns
     -------
@@ -246,11 +262,11 @@ def space_carving(capture, params, progress=None, cancelled=None):
     report(progress, 0.05, f"{name}: visual hull of {n_hull} voxels")
     info = carve_space(views, occ, origin, vs, params["threshold"], params["min_views"],
                        params["use_silhouettes"], params["max_passes"],
-                       params.get("min_angle_deg", 10.0), params.get("best_match", True),
-                       params.get("shading_invariant", True),
-                       params.get("max_shading_ratio", 3.0),
-                       params.get("max_view_angle_deg", 90.0), params.get("relative", False),
-                       params.get("trim", 0.0),
+                       params.get("min_angle_deg", 10.0), params["best_match"],
+                       params["shading_invariant"],
+                       params["max_shading_ratio"],
+                       params["max_view_angle_deg"], params["relative"],
+                       params["trim"],
                        progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
     occ = occ.view(bool)
     if not occ.any():

@@ -12,8 +12,9 @@ Each layer (half a voxel thick) is processed at once: every voxel of the layer i
 into every camera, the footprint pixels not yet set in the camera's occlusion map (one bit per
 pixel) give the voxel's colour in that camera, and the voxel is kept and coloured with the mean
 when at least ``min_views`` cameras see it and the standard deviation of its colours over
-those cameras is at most ``threshold`` (see ``_photo.consistency`` for the ``best_match`` and
-``shading_invariant`` variants, on by default); then the footprints of the kept voxels are
+those cameras is at most ``threshold`` (by default relative to the voxel's brightness, with
+the farthest quarter of the cameras left out as outliers and each camera judged by its best
+footprint pixel: see ``_photo.consistency``); then the footprints of the kept voxels are
 set in the occlusion maps, which hides what lies behind them from the later layers.
 """
 
@@ -121,9 +122,9 @@ def _sweep_layer_parallel(layer, starts, order, ijk, origin, vs, R, t, intr, ort
 PARALLEL_LAYER = 20000
 
 
-def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.06,
-                 min_views=2, use_silhouettes=True, best_match=False, chroma=False,
-                 max_ratio=3.0, relative=False, trim=0.0, progress=None, cancelled=None):
+def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.15,
+                 min_views=2, use_silhouettes=True, best_match=True, chroma=False,
+                 max_ratio=3.0, relative=True, trim=0.25, progress=None, cancelled=None):
     """Voxel colouring of a grid.
 
     Parameters
@@ -138,8 +139,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.0
     candidates : (X, Y, Z) bool or uint8, optional
         Voxels to test (default: all of the grid).
     threshold : float
-        Largest standard deviation over the cameras of a kept voxel's colour (linear radiance
-        units, as the images).
+        Largest standard deviation over the cameras of a kept voxel's colour (a fraction of
+        its brightness with ``relative``, else linear radiance units, as the images).
     min_views : int
         A voxel must be seen (some unoccluded footprint pixel) by this many cameras.
     use_silhouettes : bool
@@ -279,10 +280,10 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
                              "calibration, the bounds and the masks")
     occ, dense, info = color_voxels(views, origin, vs, dims, candidates, params["threshold"],
                                     params["min_views"], use_sil,
-                                    params.get("best_match", True),
-                                    params.get("shading_invariant", True),
-                                    params.get("max_shading_ratio", 3.0),
-                                    params.get("relative", False), params.get("trim", 0.0),
+                                    params["best_match"],
+                                    params["shading_invariant"],
+                                    params["max_shading_ratio"],
+                                    params["relative"], params["trim"],
                                     progress=subrange(progress, 0.05, 0.95), cancelled=cancelled)
     if not occ.any():
         raise InputError(f"{name}: no voxel is photo-consistent; raise threshold (now "

@@ -16,7 +16,9 @@ set) that are grown from a few reliable seeds:
 3. Filtering: visibility consistency, depth-map visibility count and weak regularisation
    (``pmvs_kernels.filter_patches``).
 
-Expansion and filtering are iterated ``iterations`` times (3 in the paper). Patches are kept in
+Expansion and filtering are iterated ``iterations`` times (3 in the paper); a later expansion
+starts from the patches around the cells the filters emptied (elsewhere the converged
+expansion would only repeat its failed attempts). Patches are kept in
 flat numpy arrays and every step over them is one numba kernel, parallel over patches.
 The result is an oriented, coloured :class:`core.results.PointCloud` (one point per patch,
 colour from its reference image) with per-point ``score`` (mean NCC) and ``views``.
@@ -181,8 +183,9 @@ def _cell_grid(views, cell):
     return (h + cell - 1) // cell, (w + cell - 1) // cell
 
 
-def _expand(views, params, patches, progress, cancelled, label):
-    """Stage 2: waves of expansion into empty neighbouring cells; returns patches added."""
+def _expand(views, params, patches, progress, cancelled, label, frontier=None):
+    """Stage 2: waves of expansion into empty neighbouring cells, starting from the patches
+    ``frontier`` (default: all); returns the number of patches added."""
     n = views.n
     cams = _kernel_args(views)
     cell = params["cell"]
@@ -192,8 +195,9 @@ def _expand(views, params, patches, progress, cancelled, label):
               params["min_views"], math.cos(math.radians(params["max_angle_deg"])),
               params["max_shift_px"], params["refine_iterations"], params["min_contrast"],
               params["use_silhouettes"])
-    frontier = np.arange(len(patches))
+    frontier = np.arange(len(patches)) if frontier is None else np.asarray(frontier)
     added = 0
+    report(progress, 0.0, f"pmvs: {label}, from {len(frontier)} of {len(patches)} patches")
     for wave in range(_MAX_WAVES):
         if len(frontier) == 0:
             break
@@ -235,11 +239,12 @@ def _expand(views, params, patches, progress, cancelled, label):
 
 
 def _filter(views, params, patches):
-    """Stage 3: the three filters; returns the number of patches removed."""
+    """Stage 3: the three filters; returns the removed patches' centres (R, 3) and
+    visibility rows (R, n)."""
     cams = _kernel_args(views)
     cell = params["cell"]
     ncy, ncx = _cell_grid(views, cell)
-    before = len(patches)
+    gone_c, gone_v = [np.zeros((0, 3))], [np.zeros((0, views.n), np.uint8)]
     for stage in (0, 1):
         P = len(patches)
         if P == 0:
@@ -255,8 +260,33 @@ def _filter(views, params, patches):
                          params["neighbour_px"], params["min_views"], params["min_neighbours"],
                          *cams[:5], k1, k2, k3)
         # visibility filters first; the regularisation judges the patches they leave
-        patches.keep((k1 & k2).astype(bool) if stage == 0 else k3.astype(bool))
-    return before - len(patches)
+        keep = (k1 & k2).astype(bool) if stage == 0 else k3.astype(bool)
+        gone_c.append(patches.centers[~keep])
+        gone_v.append(patches.vis[~keep])
+        patches.keep(keep)
+    return np.concatenate(gone_c), np.concatenate(gone_v)
+
+
+def _around_removed(views, params, patches, gone_centers, gone_vis):
+    """Patches registered within one cell of a cell that the filters emptied.
+
+    Once an expansion has converged, every patch has tried its neighbouring cells and the
+    attempts are deterministic, so re-expanding from every patch (as the paper does) can only
+    add patches where the filters removed some: the next expansion starts from these."""
+    from scipy.ndimage import binary_dilation
+    if len(gone_centers) == 0 or len(patches) == 0:
+        return np.zeros(0, np.int64)
+    cams = _kernel_args(views)
+    cell = params["cell"]
+    ncy, ncx = _cell_grid(views, cell)
+    s_gone, _, _ = K.cell_lists(np.ascontiguousarray(gone_centers), np.ascontiguousarray(gone_vis),
+                                np.ones(len(gone_centers), np.uint8), *cams[:5], cell, ncy, ncx)
+    freed = (np.diff(s_gone) > 0).reshape(views.n, ncy, ncx)
+    near = binary_dilation(freed, np.ones((1, 3, 3), bool)).ravel()
+    start, pid, _ = K.cell_lists(patches.centers, patches.vis, np.ones(len(patches), np.uint8),
+                                 *cams[:5], cell, ncy, ncx)
+    entry_cell = np.repeat(np.arange(len(start) - 1), np.diff(start))
+    return np.unique(pid[near[entry_cell]])
 
 
 def patch_mvs(views, bounds, params, progress=None, cancelled=None):
@@ -309,17 +339,19 @@ def patch_mvs(views, bounds, params, progress=None, cancelled=None):
                          f"{params['min_views']} images. Use a textured object, more views "
                          "closer together, lower min_views or ncc_threshold")
     iters = int(params["iterations"])
+    frontier = None  # the first expansion starts from every seed
     for it in range(iters):
         a = 0.25 + 0.75 * it / iters
         b = 0.25 + 0.75 * (it + 1) / iters
         t1 = time.perf_counter()
         added = _expand(views, params, patches, subrange(progress, a, a + 0.85 * (b - a)),
-                        cancelled, f"expansion {it + 1}/{iters}")
+                        cancelled, f"expansion {it + 1}/{iters}", frontier)
         t2 = time.perf_counter()
         check_cancelled(cancelled)
         report(progress, a + 0.85 * (b - a), f"pmvs: filtering {it + 1}/{iters}")
-        removed = _filter(views, params, patches)
-        stats["iterations"].append({"added": int(added), "removed": int(removed),
+        gone_c, gone_v = _filter(views, params, patches)
+        frontier = _around_removed(views, params, patches, gone_c, gone_v)
+        stats["iterations"].append({"added": int(added), "removed": len(gone_c),
                                     "patches": len(patches),
                                     "expansion_s": round(t2 - t1, 3),
                                     "filtering_s": round(time.perf_counter() - t2, 3)})
@@ -407,9 +439,9 @@ register(Method(
               "refinement (pixel footprints)", min=0.5, max=100.0),
         Param("refine_iterations", int, 40, "Nelder-Mead iterations per patch refinement",
               min=1, max=1000),
-        Param("min_contrast", float, 0.005, "smallest standard deviation of a patch's "
-              "reference samples (linear radiance): flatter patches are not made",
-              min=0.0, max=1.0),
+        Param("min_contrast", float, 0.05, "smallest standard deviation of a patch's "
+              "reference samples relative to their mean: flatter patches (smooth shading, no "
+              "texture) are not made", min=0.0, max=10.0),
         Param("neighbour_px", float, 2.0, "patches are neighbours when each centre lies "
               "within this many pixel footprints (summed) of the other's plane", min=0.1,
               max=100.0),

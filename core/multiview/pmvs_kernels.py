@@ -280,7 +280,8 @@ def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, it
     iters : int
         Nelder-Mead iterations of the refinement (depth and two normal angles).
     min_std : float
-        Smallest standard deviation of the reference samples (flat patches are refused).
+        Smallest standard deviation of the reference samples relative to their mean: flat
+        patches (smooth shading, no texture) correlate with anything and are refused.
 
     Returns
     -------
@@ -319,7 +320,7 @@ def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, it
     for i in range(3 * m):
         A[i] -= mean
         ss += A[i] * A[i]
-    if ss < 3 * m * min_std * min_std:
+    if ss < 3 * m * (min_std * mean) ** 2 or mean <= 0.0:
         return FAILED
     inv = 1.0 / math.sqrt(ss)
     for i in range(3 * m):

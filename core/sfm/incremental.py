@@ -181,7 +181,8 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
     Rs : (F, 3, 3), ts : (F, 3), X : (N, 3), placed : (F,) bool
         The reconstruction so far (NaN where unknown); written in place.
     order : sequence of int, optional
-        Frames to try, in order (default: outwards from the placed frames, forwards first).
+        Frames that may be placed; ties of :func:`_next_frame` go to the earlier (default:
+        outwards from the placed frames, forwards first).
     ba_every : int
         A short bundle adjustment after this many newly placed frames (0 = never), and after
         each frame while no more than ``early_ba_frames`` are placed.

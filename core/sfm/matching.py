@@ -8,7 +8,7 @@ SIFT keypoints (RootSIFT descriptors); a keypoint on a KLT observation stands fo
 are matched between frames close in the sequence and between key frames all around it (Lowe's
 ratio test, mutual best matches). Each frame pair's matches, together with its frame-to-frame
 KLT steps, are verified by the epipolar geometry (essential matrix when the intrinsics are
-known, fundamental matrix otherwise; OpenCV's USAC). The verified links are the edges of a
+known, fundamental matrix otherwise; RANSAC). The verified links are the edges of a
 graph over observations; its connected components (union-find in numba) are the new tracks. A
 component that holds two observations in one frame is ambiguous there and loses both.
 """
@@ -100,8 +100,7 @@ def match_descriptors(da, db, ratio=0.8):
 
 
 def verify_pair(xa, xb, K=None, threshold_px=1.0):
-    """Inliers of point matches under the epipolar geometry of two views (USAC, OpenCV's
-    locally optimized RANSAC).
+    """Inliers of point matches under the epipolar geometry of two views (RANSAC).
 
     Parameters
     ----------
@@ -121,15 +120,16 @@ def verify_pair(xa, xb, K=None, threshold_px=1.0):
     xa = np.ascontiguousarray(xa, np.float64)
     xb = np.ascontiguousarray(xb, np.float64)
     try:
-        # USAC (locally optimized RANSAC): more inliers than plain RANSAC, several times faster
+        # plain RANSAC: OpenCV's USAC is several times faster and keeps more inliers, but on
+        # the 160 x 120 demo orbit those extra links broke the reconstruction (6 of 24 frames)
         if K is not None:
             model, mask = cv2.findEssentialMat(xa, xb, np.asarray(K, np.float64),
-                                               method=cv2.USAC_DEFAULT, prob=0.999,
+                                               method=cv2.RANSAC, prob=0.999,
                                                threshold=float(threshold_px))
         else:
-            model, mask = cv2.findFundamentalMat(xa, xb, cv2.USAC_DEFAULT, float(threshold_px),
+            model, mask = cv2.findFundamentalMat(xa, xb, cv2.FM_RANSAC, float(threshold_px),
                                                  0.999)
-    except cv2.error:           # USAC asserts when no sample gives a model (degenerate matches)
+    except cv2.error:           # degenerate matches (all points alike) may make OpenCV assert
         return np.zeros(n, bool)
     if model is None or model.shape != (3, 3) or mask is None:
         return np.zeros(n, bool)

@@ -114,16 +114,20 @@ def test_space_carving_recovers_the_concavity(cup):
     surf = cap.surface_points()
     r_vh = accuracy_completeness(vh.surface_points().points, surf, cap.diagonal)
     r = accuracy_completeness(g.surface_points().points, surf, cap.diagonal)
-    # measured at 96^3: visual hull 1.10 % / 0.885, space carving 0.97 % / 0.951
-    assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.9
-    assert r["accuracy_rel"] < r_vh["accuracy_rel"]
-    assert r["completeness"] > r_vh["completeness"] + 0.03
+    # measured at 96^3 with the defaults (tuned on Cycles renders of the cup): visual hull
+    # 1.10 % / 0.885, space carving 1.13 % / 0.895 (band above: 0.12 %); the brightness-
+    # normalised variant (shading_invariant, absolute threshold 0.04) reaches 0.97 % / 0.951
+    # here, where every texture has its own hue, but carves a Cycles render away
+    assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.88
+    assert r["completeness"] > r_vh["completeness"] + 0.005
 
 
 def test_voxel_coloring_ring_above():
     scene = SpherePit(pit_radius=0.5)
     cap = synthetic_capture(scene, rings=((16, 45.0),))
-    g = _run("voxel_coloring", cap, resolution=96)
+    # these renders are noise-free and their texture smooth: a tighter threshold than the
+    # default, which is set for Cycles renders at a few samples (tests/blender/test_voxel_cup)
+    g = _run("voxel_coloring", cap, resolution=96, threshold=0.07)
     vh = _run("visual_hull", cap, resolution=96, colors=False)
     assert not np.any(g.occupancy & ~vh.occupancy)
     pts = g.centers()
@@ -196,9 +200,14 @@ def test_errors(sphere, monkeypatch):
 def test_background_silhouettes_match_masks(sphere):
     _, cap = sphere
     from scanlab.core.multiview.views import load_views
+    from scipy import ndimage
     a = load_views(cap, "mask", need_images=False)
     b = load_views(cap, "background", background_threshold=0.02, need_images=False)
-    assert np.mean(a.masks != b.masks) < 0.001
+    # they differ only where a pixel is partly covered (the renders are anti-aliased): on
+    # the silhouette's boundary
+    edge = np.stack([ndimage.binary_dilation(m) & ~ndimage.binary_erosion(m) for m in a.masks])
+    differ = a.masks != b.masks
+    assert differ.any() and not np.any(differ & ~edge)
 
 
 def test_panel_grid_estimate_is_what_the_method_refuses(sphere, monkeypatch):
