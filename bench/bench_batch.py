@@ -100,7 +100,7 @@ def _scans(plan, out):
     return times
 
 
-def main(width=160, height=120, samples=8):
+def main(width=320, height=240, samples=16):
     os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(ROOT, ".cache", "numba"))
     work = tempfile.mkdtemp(prefix="scanlab-bench-batch-")
     try:

@@ -55,12 +55,16 @@ def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.0
     pts = _finite(points, "the result")
     surf = _finite(surface, "the true surface")
     d_acc = _tree(surf).query(pts, workers=-1)[0]
-    d_comp = _tree(pts).query(surf, workers=-1)[0]
+    radius = threshold * diagonal
+    # only "within radius or not" matters for completeness: a bounded search skips the long
+    # walks from unseen parts of the surface (inf beyond the bound), 10-20x faster
+    d_comp = _tree(pts).query(surf, workers=-1,
+                              distance_upper_bound=float(np.nextafter(radius, np.inf)))[0]
     acc = float(np.quantile(d_acc, fraction))
     return {
         "accuracy": acc,
         "accuracy_rel": acc / diagonal,
-        "completeness": float(np.mean(d_comp <= threshold * diagonal)),
+        "completeness": float(np.mean(d_comp <= radius)),
         "within_1pct": float(np.mean(d_acc <= 0.01 * diagonal)),
         "points": int(len(pts)),
     }
