@@ -156,9 +156,15 @@ class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):
         layout.prop(s, "result_dir", text="")
         if method.result == "depth":
             layout.prop(s, "import_as", expand=True)
+        if method.result in ("depth", "points", "voxels", "mesh"):
+            row = layout.row(align=True)
+            row.prop(s, "fuse", text="")
+            row.prop(s, "texture", toggle=True)
         op = layout.operator("scanlab.reconstruct", icon="PLAY")
         op.method = s.method
         op.import_as = s.import_as
+        op.fuse = s.fuse
+        op.texture = s.texture
 
 
 class SCANLAB_UL_results(bpy.types.UIList):

@@ -84,6 +84,17 @@ def make_settings_group(params_cls):
             items=(("SURFACE", "Surface", "depth maps as a mesh that does not bridge depth jumps"),
                    ("POINTS", "Points", "depth maps as a coloured point cloud")),
             description="How an image-based result (depth map) is imported")
+        fuse: bpy.props.EnumProperty(
+            name="Fuse", default="NONE",
+            items=(("NONE", "None", "import the method's own result"),
+                   ("TSDF", "TSDF", "a watertight mesh by volumetric (signed-distance) fusion"),
+                   ("POISSON", "Poisson", "a watertight mesh by screened Poisson "
+                                          "reconstruction")),
+            description="Turn the result into one watertight mesh")
+        texture: bpy.props.BoolProperty(
+            name="Texture", default=False,
+            description="UV-unwrap the mesh (xatlas) and bake a texture from the captured "
+                        "images")
         params: bpy.props.PointerProperty(type=params_cls)
         results: bpy.props.CollectionProperty(type=SCANLAB_PG_result)
         results_index: bpy.props.IntProperty(default=0)

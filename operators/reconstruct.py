@@ -25,7 +25,7 @@ from .common import (abspath, claim_long_job, parse_assignments, refused_while_b
                      release_long_job, report_error, status)
 
 _FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result",
-          "import_as")
+          "import_as", "fuse", "texture", "texture_size")
 
 
 def shared_params():
@@ -66,6 +66,30 @@ def _plain(o):
     return o.item() if hasattr(o, "item") else str(o)
 
 
+def compute(method, capture, params, fuse="NONE", texture=False, texture_size=1024,
+            progress=None, cancelled=None):
+    """The method's result and, with ``fuse`` or ``texture``, the fused / textured mesh.
+
+    Pure computation (no Blender data), so the modal operator runs it in its worker thread.
+
+    Returns
+    -------
+    result
+        The method's result.
+    fused : tuple (Mesh, texture or None, metrics dict) or None
+    """
+    from ..core.progress import subrange
+    if fuse == "NONE" and not texture:
+        return method.run(capture, params, progress=progress, cancelled=cancelled), None
+    from ..core.surface import fuse_scans
+    result = method.run(capture, params, progress=subrange(progress, 0.0, 0.6),
+                        cancelled=cancelled)
+    fused = fuse_scans([result], [capture], method=None if fuse == "NONE" else fuse.lower(),
+                       texture=texture, texture_size=texture_size,
+                       progress=subrange(progress, 0.6, 1.0), cancelled=cancelled)
+    return result, fused
+
+
 class _Base:
     """Behaviour of the generated operator class."""
 
@@ -90,12 +114,19 @@ class _Base:
         params = method.resolve(overrides)
         return method, capture, params, folder
 
-    def _finish_import(self, context, method, capture, params, result, seconds):
+    def _compute(self, method, capture, params, progress=None, cancelled=None):
+        return compute(method, capture, params, self.fuse, self.texture, self.texture_size,
+                       progress, cancelled)
+
+    def _finish_import(self, context, method, capture, params, result, seconds, fused=None):
         s = context.scene.scanlab
         out = self.result_dir if self.result_dir else s.result_dir
         saved = ""
         if out and out != "NONE":
             saved = save_result(result, abspath(out))
+            if fused is not None:
+                from ..core.surface import write_textured
+                write_textured(abspath(out), fused[0], fused[1])
         metrics = _metrics(result, capture)
         meta = {"scanlab_method": method.name, "scanlab_capture": capture.root or "",
                 "scanlab_params": json.dumps(params, default=str),
@@ -105,8 +136,14 @@ class _Base:
         if self.import_result:
             shown = result.to_points() if result.kind == "depth" and \
                 self.import_as == "POINTS" else result
-            obj = importers.import_result(shown, f"{method.name} result", capture=capture,
-                                          metadata=meta)
+            if fused is not None:  # the fused / textured mesh stands for the result
+                mesh, tex, fused_metrics = fused
+                meta["scanlab_fused"] = json.dumps(fused_metrics, default=_plain)
+                obj = importers.import_result(mesh, f"{method.name} mesh", capture=capture,
+                                              metadata=meta, texture=tex)
+            else:
+                obj = importers.import_result(shown, f"{method.name} result", capture=capture,
+                                              metadata=meta)
             item = s.results.add()
             item.object_name, item.method, item.folder = obj.name, method.name, saved
             surf = metrics.get("surface", {})
@@ -127,9 +164,9 @@ class _Base:
             method, capture, params, _folder = self._setup(context)
             t0 = time.perf_counter()
             with preferences.applied(context):
-                result = method.run(capture, params)
+                result, fused = self._compute(method, capture, params)
             return self._finish_import(context, method, capture, params, result,
-                                       time.perf_counter() - t0)
+                                       time.perf_counter() - t0, fused)
         except ScanLabError as err:
             return report_error(self, err)
 
@@ -154,8 +191,8 @@ class _Base:
 
         def work():
             try:
-                job["result"] = method.run(capture, params, progress=progress,
-                                           cancelled=self._cancel.is_set)
+                job["result"], job["fused"] = self._compute(
+                    method, capture, params, progress=progress, cancelled=self._cancel.is_set)
             except BaseException as err:  # noqa: BLE001 - handed to the main thread
                 job["error"] = err
 
@@ -206,7 +243,8 @@ class _Base:
             raise err
         try:
             return self._finish_import(context, job["method"], job["capture"], job["params"],
-                                       job["result"], time.perf_counter() - job["t0"])
+                                       job["result"], time.perf_counter() - job["t0"],
+                                       job.get("fused"))
         except ScanLabError as err2:
             return report_error(self, err2)
 
@@ -232,6 +270,20 @@ def make_operator():
             items=(("SURFACE", "Surface", "depth maps as a mesh without bridges over depth jumps"),
                    ("POINTS", "Points", "depth maps as a coloured point cloud")),
             description="How a depth-map result is imported"),
+        "fuse": bpy.props.EnumProperty(
+            name="Fuse", default="NONE",
+            items=(("NONE", "None", "import the method's own result"),
+                   ("TSDF", "TSDF", "a watertight mesh by volumetric (signed-distance) fusion"),
+                   ("POISSON", "Poisson", "a watertight mesh by screened Poisson "
+                                          "reconstruction")),
+            description="Turn the result into one watertight mesh"),
+        "texture": bpy.props.BoolProperty(
+            name="Texture", default=False,
+            description="UV-unwrap the mesh (xatlas) and bake a texture from the captured "
+                        "images"),
+        "texture_size": bpy.props.IntProperty(
+            name="Texture size", default=1024, min=64, max=8192,
+            description="Edge of the baked texture (texels)"),
     }
     for name, p in shared_params().items():
         ann[name] = properties.param_property(p)

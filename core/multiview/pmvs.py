@@ -225,15 +225,20 @@ def _expand(views, params, patches, progress, cancelled, label, frontier=None):
         good = np.flatnonzero(out_score > K.FAILED)
         if len(good) == 0:
             break
-        # one new patch per reference cell: the best-scoring attempt
-        order = good[np.lexsort((-out_score[good], out_key[good]))]
-        keys = out_key[order]
-        first = np.ones(len(order), bool)
-        first[1:] = keys[1:] != keys[:-1]
-        pick = order[first]
-        refs = pj[pick // 4]
+        # best first, a new patch is kept when its reference cell holds no new neighbour yet
+        order = good[np.argsort(-out_score[good], kind="stable")]
+        cand_ref = pj[np.arange(S) // 4]
+        cand_foot = np.zeros(S)
+        cand_foot[good] = _footprint(views, out_c[good], cand_ref[good])
+        keep = np.zeros(S, np.uint8)
+        K.first_in_cells(order, out_c, out_n, out_vis, cand_ref, cand_foot, cell, ncy, ncx,
+                         params["neighbour_px"], *cams[:5], keep)
+        pick = np.flatnonzero(keep)
+        if len(pick) == 0:
+            break
+        refs = cand_ref[pick]
         frontier = patches.add(out_c[pick], out_n[pick], refs, out_vis[pick], out_score[pick],
-                               out_col[pick], _footprint(views, out_c[pick], refs))
+                               out_col[pick], cand_foot[pick])
         added += len(pick)
     return added
 

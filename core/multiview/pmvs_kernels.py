@@ -725,3 +725,55 @@ def filter_patches(centers_p, normals_p, score, vis, foot, alive, start, pid, de
         keep1[p] = 1 if nv * score[p] >= rival else 0
         keep2[p] = 1 if seen >= gamma else 0
         keep3[p] = 1 if (tot > 0 and nb >= min_fraction * tot) else 0
+
+
+@numba.njit(inline="always", **_JIT)
+def _close(ca, na, fa, a, cb, nb, fb, b, rho_px):
+    """:func:`_neighbours` between patch a of (ca, na, fa) and patch b of (cb, nb, fb)."""
+    d0 = ca[a, 0] - cb[b, 0]
+    d1 = ca[a, 1] - cb[b, 1]
+    d2 = ca[a, 2] - cb[b, 2]
+    x = abs(d0 * na[a, 0] + d1 * na[a, 1] + d2 * na[a, 2])
+    y = abs(d0 * nb[b, 0] + d1 * nb[b, 1] + d2 * nb[b, 2])
+    return x + y < rho_px * (fa[a] + fb[b])
+
+
+@numba.njit(**_JIT)
+def first_in_cells(order, cand_c, cand_n, cand_vis, cand_ref, cand_foot, cell, ncy, ncx,
+                   rho_px, R, t, intr, ortho, size, keep):
+    """Keep the new patches of one expansion wave, best first (``order``), whose cell in
+    their reference image holds no neighbour among the new patches kept before them (each
+    registered in the cells of its V*(p)): the attempts of one wave run in parallel and do not
+    see each other, so two of them may have filled the same cell from two images."""
+    n = R.shape[0]
+    slot = np.full(n * ncy * ncx, -1, np.int64)
+    qs = np.empty(n, np.int64)
+    for o in range(order.shape[0]):
+        c = order[o]
+        keep[c] = 0
+        nq = 0
+        dup = False
+        for j in range(n):
+            if cand_vis[c, j] < 2:
+                continue
+            u, v, z = _project(R, t, intr, ortho, j, cand_c[c, 0], cand_c[c, 1], cand_c[c, 2])
+            if z <= 1e-9:
+                continue
+            cx = int(math.floor((u + 0.5) / cell))
+            cy = int(math.floor((v + 0.5) / cell))
+            if cx < 0 or cy < 0 or cx >= ncx or cy >= ncy:
+                continue
+            qc = (j * ncy + cy) * ncx + cx
+            qs[nq] = qc
+            nq += 1
+            s2 = slot[qc]
+            if j == cand_ref[c] and s2 >= 0 and _close(cand_c, cand_n, cand_foot, c, cand_c,
+                                                       cand_n, cand_foot, s2, rho_px):
+                dup = True
+                break
+        if dup:
+            continue
+        keep[c] = 1
+        for k in range(nq):
+            if slot[qs[k]] < 0:
+                slot[qs[k]] = c
