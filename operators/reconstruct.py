@@ -25,7 +25,7 @@ from .common import (abspath, claim_long_job, parse_assignments, refused_while_b
                      release_long_job, report_error, status)
 
 _FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result",
-          "import_as", "fuse", "texture", "texture_size")
+          "import_as", "fuse", "texture", "texture_size", "fuse_params")
 
 
 def shared_params():
@@ -67,10 +67,11 @@ def _plain(o):
 
 
 def compute(method, capture, params, fuse="NONE", texture=False, texture_size=1024,
-            progress=None, cancelled=None):
+            fuse_params="", progress=None, cancelled=None):
     """The method's result and, with ``fuse`` or ``texture``, the fused / textured mesh.
 
     Pure computation (no Blender data), so the modal operator runs it in its worker thread.
+    ``fuse_params`` ("depth=6", "resolution=96") are checked as ``scanlab scan --fuse-set``.
 
     Returns
     -------
@@ -79,14 +80,18 @@ def compute(method, capture, params, fuse="NONE", texture=False, texture_size=10
     fused : tuple (Mesh, texture or None, metrics dict) or None
     """
     from ..core.progress import subrange
-    if fuse == "NONE" and not texture:
+    from ..fused_scan import resolve_options
+    options = resolve_options(capture.rig, None if fuse == "NONE" else fuse.lower(), texture,
+                              1, texture_size, parse_assignments(fuse_params, "fuse_params"))
+    if options is None:
         return method.run(capture, params, progress=progress, cancelled=cancelled), None
     from ..core.surface import fuse_scans
     result = method.run(capture, params, progress=subrange(progress, 0.0, 0.6),
                         cancelled=cancelled)
-    fused = fuse_scans([result], [capture], method=None if fuse == "NONE" else fuse.lower(),
-                       texture=texture, texture_size=texture_size,
-                       progress=subrange(progress, 0.6, 1.0), cancelled=cancelled)
+    fused = fuse_scans([result], [capture], method=options["fuse"], texture=options["texture"],
+                       texture_size=options["texture_size"],
+                       progress=subrange(progress, 0.6, 1.0), cancelled=cancelled,
+                       **options["params"])
     return result, fused
 
 
@@ -116,7 +121,7 @@ class _Base:
 
     def _compute(self, method, capture, params, progress=None, cancelled=None):
         return compute(method, capture, params, self.fuse, self.texture, self.texture_size,
-                       progress, cancelled)
+                       self.fuse_params, progress, cancelled)
 
     def _finish_import(self, context, method, capture, params, result, seconds, fused=None):
         s = context.scene.scanlab
@@ -281,6 +286,10 @@ def make_operator():
             name="Texture", default=False,
             description="UV-unwrap the mesh (xatlas) and bake a texture from the captured "
                         "images"),
+        "fuse_params": bpy.props.StringProperty(
+            name="Fusion parameters", description="NAME=VALUE pairs: depth, screening, trim "
+                                                  "(Poisson); resolution, voxel_size, "
+                                                  "truncation (TSDF)"),
         "texture_size": bpy.props.IntProperty(
             name="Texture size", default=1024, min=64, max=8192,
             description="Edge of the baked texture (texels)"),

@@ -155,26 +155,28 @@ def test_reconstruct_and_import(captured, tmp_path):
 
 
 def test_reconstruct_fused_and_textured(captured, tmp_path):
-    """fuse=POISSON, texture=True: the imported object is the watertight, UV-mapped mesh with
-    an image texture, it lies on the true surface, and the mesh files are saved too."""
+    """fuse=TSDF, texture=True: the imported object is the fused, UV-mapped mesh with an image
+    texture, the mesh files are saved, and the figures match a direct core computation."""
+    import json
     s = bpy.context.scene.scanlab
     out = str(tmp_path / "fused")
-    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir=out, fuse="POISSON",
-                                       texture=True, texture_size=256,
+    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir=out, fuse="TSDF", texture=True,
+                                       texture_size=128, fuse_params="resolution=48",
                                        params="median=1") == {"FINISHED"}
     obj = bpy.data.objects[s.results[-1].object_name]
     assert obj.name.startswith("ssd mesh") and len(obj.data.polygons) > 100
     assert len(obj.data.uv_layers) == 1
-    images = [n.image for m in obj.data.materials if m and m.use_nodes
+    images = [n.image for m in obj.data.materials if m
               for n in m.node_tree.nodes if n.type == "TEX_IMAGE"]
-    assert images and images[0].size[0] == 256
+    assert images and tuple(images[0].size) == (128, 128)
     assert {"result.ply", "mesh.ply", "mesh.obj", "mesh_texture.png"} <= set(os.listdir(out))
-    import json
     fused = json.loads(obj["scanlab_fused"])
-    # one stereo view closed by Poisson: the seen side within 2 % of the diagonal for 50 %
-    # of the true surface (the unseen back is a guess, so accuracy is not asserted)
-    assert fused["surface"]["completeness"] > 0.3, fused["surface"]
-    assert fused["texture"]["coverage"] > 0.5
+    # one stereo view: the seen side of the object, on the true surface
+    assert fused["surface"]["within_1pct"] > 0.5, fused["surface"]
+    assert fused["texture"]["coverage"] > 0.2 and fused["texture"]["psnr_db_mean"] > 18
+    with pytest.raises(RuntimeError, match="depth"):
+        bpy.ops.scanlab.reconstruct(method="ssd", result_dir="NONE", fuse="TSDF",
+                                    fuse_params="depth=6")
 
 
 def test_reconstruct_imports_a_depth_map_as_points(captured):
