@@ -351,7 +351,8 @@ def evaluate_result(result, cap):
         if surf is not None:
             pts = surf.points
     if pts is not None and surface is not None and diag and len(pts):
-        out["surface"] = accuracy_completeness(pts, surface, diag)
+        out["surface"] = accuracy_completeness(pts, surface, diag,
+                                               surface_normals=cap.surface_normals())
     return out
 
 

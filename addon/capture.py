@@ -228,6 +228,9 @@ def surface_samples(obj, n=SURFACE_POINTS, seed=0):
     points : (n, 3) float64
     bounds : ((3,), (3,))
         World axis-aligned bounds of the evaluated mesh vertices.
+    normals : (n, 3) float64
+        World unit normal of the triangle each point lies on (the metrics measure distances
+        to the surface through them, not only to the nearest sample).
     """
     depsgraph = bpy.context.evaluated_depsgraph_get()
     ev = obj.evaluated_get(depsgraph)
@@ -249,7 +252,7 @@ def surface_samples(obj, n=SURFACE_POINTS, seed=0):
     co = co @ M[:3, :3].T + M[:3, 3]
     bounds = (co.min(axis=0), co.max(axis=0))
     if len(tri) == 0:
-        return co[:0], bounds
+        return co[:0], bounds, co[:0]
     a, b, c = co[tri[:, 0]], co[tri[:, 1]], co[tri[:, 2]]
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     rng = np.random.default_rng(seed)
@@ -258,7 +261,10 @@ def surface_samples(obj, n=SURFACE_POINTS, seed=0):
     flip = u + v > 1.0  # fold the unit square onto the triangle: uniform barycentrics
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
     pts = a[pick] + u[:, None] * (b[pick] - a[pick]) + v[:, None] * (c[pick] - a[pick])
-    return pts, bounds
+    # world-space face normals (vertices are already transformed, so the cross product is)
+    nrm = np.cross(b - a, c - a)[pick]
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    return pts, bounds, nrm
 
 
 def _ground_truth(layers, pass_index):
@@ -311,7 +317,7 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
         with writer as w:
             _setup_common(scene, state, settings)
             bpy.context.view_layer.update()
-            points, bounds = surface_samples(target)
+            points, bounds, point_normals = surface_samples(target)
             if hasattr(module, "prepare"):
                 module.prepare(root, scene, state, settings)
             static = {c["scanlab_name"]: c for c in cameras}
@@ -359,7 +365,8 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
                 depth, normals, mask = _ground_truth(read_exr_layers(path), 1)
                 w.add_ground_truth(cam_name, depth=depth, normals=normals, mask=mask)
             t_end = time.perf_counter()
-            w.set_object(target.name, bounds[0], bounds[1], surface_points=points)
+            w.set_object(target.name, bounds[0], bounds[1], surface_points=points,
+                         surface_normals=point_normals)
             w.meta["timings"] = {"images_s": round(t_gt - t_img, 3),
                                  "ground_truth_s": round(t_end - t_gt, 3),
                                  "total_s": round(t_end - t0, 3)}

@@ -134,12 +134,30 @@ class Capture:
             return self._load(entry[kind], where, read_image) > 0.5
         return self._load(entry[kind], where, _read_float)
 
-    def surface_points(self):
-        """(N, 3) points sampled on the true surface (``object.surface``), or None."""
+    def _surface(self):
+        """The true surface samples: a dict with ``points`` and possibly ``normals``."""
         rel = self.object.get("surface")
         if not rel:
             return None
-        return self._load(rel, "object.surface", lambda p: read_ply(p)["points"])
+        if rel in self._arrays:  # in memory: the points, normals under "<rel>#normals"
+            return {"points": self._arrays[rel], "normals": self._arrays.get(rel + "#normals")}
+        return self._load(rel, "object.surface", read_ply)
+
+    def surface_points(self):
+        """(N, 3) points sampled on the true surface (``object.surface``), or None."""
+        surface = self._surface()
+        return None if surface is None else surface["points"]
+
+    def surface_normals(self):
+        """(N, 3) unit normals of :meth:`surface_points`, or None when the capture has none."""
+        surface = self._surface()
+        if surface is None or surface.get("normals") is None:
+            return None
+        normals = np.asarray(surface["normals"], np.float64)
+        if normals.shape != np.shape(surface["points"]):
+            raise CaptureError(f"object.surface: {len(normals)} normals for "
+                               f"{len(surface['points'])} points")
+        return normals
 
     @property
     def bounds(self):
@@ -385,13 +403,16 @@ class CaptureWriter:
             write_png(os.path.join(self.tmp, rel), np.asarray(mask, dtype=np.float32))
             entry["mask"] = rel
 
-    def set_object(self, name, bounds_min, bounds_max, surface_points=None, **extra):
-        """Record the scanned object: bounds (world, metres) and optional true surface samples."""
+    def set_object(self, name, bounds_min, bounds_max, surface_points=None,
+                   surface_normals=None, **extra):
+        """Record the scanned object: bounds (world, metres) and optional true surface samples
+        (with their unit normals, which make the accuracy figures exact below the samples'
+        spacing)."""
         self.object = {"name": name, "bounds_min": [float(x) for x in bounds_min],
                        "bounds_max": [float(x) for x in bounds_max], **extra}
         if surface_points is not None:
             rel = "ground_truth/surface.ply"
-            write_ply(os.path.join(self.tmp, rel), surface_points)
+            write_ply(os.path.join(self.tmp, rel), surface_points, normals=surface_normals)
             self.object["surface"] = rel
 
     def _write_json(self):

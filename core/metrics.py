@@ -23,13 +23,63 @@ def _finite(points, what):
     return p
 
 
-def surface_distances(points, surface):
-    """(N,) distance of each result point to the nearest true-surface sample (metres)."""
+def _finite_with_normals(surface, normals):
+    surf = np.asarray(surface, dtype=np.float64).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    if nrm.shape != surf.shape:
+        raise InputError(f"the true surface has {len(surf)} samples but {len(nrm)} normals")
+    keep = np.all(np.isfinite(surf), axis=1) & np.all(np.isfinite(nrm), axis=1)
+    if not keep.any():
+        raise InputError("the true surface has no finite points")
+    return surf[keep], nrm[keep]
+
+
+def surfel_distances(points, surface, normals, k=8):
+    """(N,) distance of each point to the true surface modelled as discs around its samples.
+
+    Each sample stands for a disc perpendicular to its normal, of radius three times the
+    samples' median spacing (so the discs of random samples leave almost no gaps); a point's
+    distance is the smallest to the discs of its ``k`` nearest samples. The
+    distance to the nearest sample alone cannot go below about half the spacing (0.28 % of the
+    diagonal for 100k samples on a sphere), which would hide the accuracy of the precise
+    methods; the discs are exact to second order in the spacing for points near the surface
+    (on a unit sphere with 100k samples: 0.001 % of the diagonal for points on it, 0.084 %
+    for points 0.087 % off).
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Result points (metres); must be finite.
+    surface, normals : (M, 3) float
+        True-surface samples (metres) and their unit normals (sign irrelevant).
+    """
+    tree = _tree(surface)
+    step = max(1, len(surface) // 5000)
+    spacing = float(np.median(tree.query(surface[::step], k=2, workers=-1)[0][:, 1])) \
+        if len(surface) > 1 else 0.0
+    k = min(k, len(surface))
+    _, idx = tree.query(points, k=k, workers=-1)
+    idx = idx.reshape(len(points), k)
+    offset = points[:, None, :] - surface[idx]
+    along = np.einsum("nkj,nkj->nk", offset, normals[idx])
+    across = np.sqrt(np.maximum(np.einsum("nkj,nkj->nk", offset, offset) - along ** 2, 0.0))
+    beyond = np.maximum(across - 3.0 * spacing, 0.0)
+    return np.sqrt(along ** 2 + beyond ** 2).min(axis=1)
+
+
+def surface_distances(points, surface, normals=None):
+    """(N,) distance of each result point to the true surface (metres): to the discs of
+    :func:`surfel_distances` when the samples' ``normals`` are known, else to the nearest
+    sample."""
     pts = _finite(points, "the result")
+    if normals is not None:
+        surf, nrm = _finite_with_normals(surface, normals)
+        return surfel_distances(pts, surf, nrm)
     return _tree(_finite(surface, "the true surface")).query(pts, workers=-1)[0]
 
 
-def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.01):
+def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.01,
+                          surface_normals=None):
     """Middlebury-style accuracy and completeness.
 
     Parameters
@@ -44,6 +94,9 @@ def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.0
         Share of result points the accuracy distance must cover.
     threshold : float
         Completeness radius as a fraction of ``diagonal``.
+    surface_normals : (M, 3) array, optional
+        Unit normals of the samples: result-to-surface distances then go to the surface
+        itself (:func:`surfel_distances`), not only to the nearest sample.
 
     Returns
     -------
@@ -53,8 +106,12 @@ def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.0
         ``within_1pct`` (fraction of result points within 1 % of the diagonal).
     """
     pts = _finite(points, "the result")
-    surf = _finite(surface, "the true surface")
-    d_acc = _tree(surf).query(pts, workers=-1)[0]
+    if surface_normals is not None:
+        surf, nrm = _finite_with_normals(surface, surface_normals)
+        d_acc = surfel_distances(pts, surf, nrm)
+    else:
+        surf = _finite(surface, "the true surface")
+        d_acc = _tree(surf).query(pts, workers=-1)[0]
     radius = threshold * diagonal
     # only "within radius or not" matters for completeness: a bounded search skips the long
     # walks from unseen parts of the surface (inf beyond the bound), 10-20x faster

@@ -321,7 +321,8 @@ def fuse_scans(results, captures, method=None, texture=False, texture_size=1024,
     surface = cap0.surface_points()
     if surface is not None and cap0.diagonal and len(mesh.vertices):
         # of the mesh as written (the atlas splits vertices along its seams)
-        metrics["surface"] = accuracy_completeness(mesh.vertices, surface, cap0.diagonal)
+        metrics["surface"] = accuracy_completeness(mesh.vertices, surface, cap0.diagonal,
+                                                   surface_normals=cap0.surface_normals())
     metrics["timings"] = timings
     report(progress, 1.0, "fused model done")
     return mesh, tex, metrics
