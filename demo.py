@@ -252,12 +252,16 @@ def _surface_section(folder, progress, quick):
 #: a section runs when its rig has a Blender builder and methods (only the named ones, if
 #: given and registered).
 RIG_SECTIONS = [
-    ("turntable", "cup", {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
-     "Volumetric multi-view: turntable", "A textured cup on a turntable; voxel methods."),
+    ("turntable", "cup", {"views": 12, "elevation_deg": 20.0, "second_ring": True,
+                          "second_elevation_deg": 70.0, "resolution_x": 160,
+                          "resolution_y": 120, "samples": 8},
+     "Volumetric multi-view: turntable", "A textured cup on a turntable, 12 angles seen from "
+     "two elevations (20 and 70 degrees, so the inside is seen); voxel methods.",
+     ("visual_hull", "voxel_coloring", "space_carving")),
     ("ring", "suzanne", {"views": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
      "Multi-view stereo: patch-based MVS", "24 cameras on a ring at 30 degrees around a "
-     "textured Suzanne; Furukawa-Ponce patches (oriented points, imported as discs).",
-     ("pmvs",)),
+     "textured Suzanne; Furukawa-Ponce patches (oriented points, imported as discs) and a "
+     "plane sweep per camera fused into one oriented point cloud.", ("pmvs", "plane_sweep")),
     ("stereo_array", DEMO_ASSET, {"cameras": 5, "resolution_x": 200, "resolution_y": 150,
                                   "samples": 8},
      "Multi-view stereo: multi-baseline", "Five parallel cameras on a line with equal "
@@ -277,7 +281,7 @@ RIG_SECTIONS = [
     ("laser_sheet", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 16,
                                "steps": 40},
      "Active: laser sheet", "A laser plane swept across the object, one camera."),
-    ("shadow", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 16, "steps": 80},
+    ("shadow", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 16, "steps": 100},
      "Active: shadow scanning", "A desk lamp and a stick whose shadow sweeps the object "
      "(Bouguet and Perona)."),
     ("tof", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 4},
