@@ -18,6 +18,8 @@ from .materials import node_material
 
 COLOR_ATTRIBUTE = "Col"
 RESULTS_COLLECTION = "ScanLab Results"
+#: Point attribute holding the normals of oriented points (read by the disc instancing).
+NORMAL_ATTRIBUTE = "scanlab_normal"
 _MATERIAL = "ScanLab Result Color"
 
 
@@ -94,7 +96,7 @@ def mesh_from_arrays(name, vertices, faces=None, colors=None, normals=None):
     if normals is not None and len(v):
         nrm = np.asarray(normals, dtype=np.float32).reshape(-1, 3)
         if len(nrm) == len(v):
-            attr = me.attributes.new("scanlab_normal", "FLOAT_VECTOR", "POINT")
+            attr = me.attributes.new(NORMAL_ATTRIBUTE, "FLOAT_VECTOR", "POINT")
             attr.data.foreach_set("vector", np.nan_to_num(nrm).ravel())
     me.materials.append(color_material())
     return me
@@ -122,55 +124,56 @@ def points_node_group(radius):
     return ng
 
 
-def voxels_node_group(size):
-    """Geometry Nodes: vertices -> cubes of edge ``size`` (realized, so ``Col`` carries over)."""
-    ng, gin, gout = _io_group("ScanLab Voxels")
+def _instancing_group(name, instance, rotation=None):
+    """Geometry Nodes: each vertex -> a copy of ``instance`` (a node with a ``Mesh`` output),
+    turned by ``rotation`` (a node with a ``Rotation`` output) when given; realized, so the
+    vertex colour ``Col`` carries over; with the colour material."""
+    ng, gin, gout = _io_group(name)
     to_points = ng.nodes.new("GeometryNodeMeshToPoints")
-    cube = ng.nodes.new("GeometryNodeMeshCube")
-    cube.inputs["Size"].default_value = (size, size, size)
     inst = ng.nodes.new("GeometryNodeInstanceOnPoints")
     realize = ng.nodes.new("GeometryNodeRealizeInstances")
     setmat = ng.nodes.new("GeometryNodeSetMaterial")
     setmat.inputs["Material"].default_value = color_material()
     ng.links.new(gin.outputs[0], to_points.inputs["Mesh"])
     ng.links.new(to_points.outputs["Points"], inst.inputs["Points"])
-    ng.links.new(cube.outputs["Mesh"], inst.inputs["Instance"])
+    ng.links.new(instance(ng).outputs["Mesh"], inst.inputs["Instance"])
+    if rotation is not None:
+        ng.links.new(rotation(ng).outputs["Rotation"], inst.inputs["Rotation"])
     ng.links.new(inst.outputs["Instances"], realize.inputs["Geometry"])
     ng.links.new(realize.outputs["Geometry"], setmat.inputs["Geometry"])
     ng.links.new(setmat.outputs["Geometry"], gout.inputs[0])
     return ng
 
 
-NORMAL_ATTRIBUTE = "scanlab_normal"
+def voxels_node_group(size):
+    """Geometry Nodes: vertices -> cubes of edge ``size`` (realized, so ``Col`` carries over)."""
+    def cube(ng):
+        node = ng.nodes.new("GeometryNodeMeshCube")
+        node.inputs["Size"].default_value = (size, size, size)
+        return node
+    return _instancing_group("ScanLab Voxels", cube)
+
 
 
 def oriented_points_node_group(radius):
     """Geometry Nodes: vertices -> discs of ``radius`` facing the ``scanlab_normal`` attribute
     (oriented points such as PMVS patches; realized, so ``Col`` carries over)."""
-    ng, gin, gout = _io_group("ScanLab Oriented Points")
-    to_points = ng.nodes.new("GeometryNodeMeshToPoints")
-    disc = ng.nodes.new("GeometryNodeMeshCircle")
-    disc.fill_type = "NGON"
-    disc.inputs["Vertices"].default_value = 8
-    disc.inputs["Radius"].default_value = radius
-    normal = ng.nodes.new("GeometryNodeInputNamedAttribute")
-    normal.data_type = "FLOAT_VECTOR"
-    normal.inputs["Name"].default_value = NORMAL_ATTRIBUTE
-    align = ng.nodes.new("FunctionNodeAlignRotationToVector")
-    align.axis = "Z"  # the disc's own normal
-    inst = ng.nodes.new("GeometryNodeInstanceOnPoints")
-    realize = ng.nodes.new("GeometryNodeRealizeInstances")
-    setmat = ng.nodes.new("GeometryNodeSetMaterial")
-    setmat.inputs["Material"].default_value = color_material()
-    ng.links.new(gin.outputs[0], to_points.inputs["Mesh"])
-    ng.links.new(normal.outputs["Attribute"], align.inputs["Vector"])
-    ng.links.new(to_points.outputs["Points"], inst.inputs["Points"])
-    ng.links.new(disc.outputs["Mesh"], inst.inputs["Instance"])
-    ng.links.new(align.outputs["Rotation"], inst.inputs["Rotation"])
-    ng.links.new(inst.outputs["Instances"], realize.inputs["Geometry"])
-    ng.links.new(realize.outputs["Geometry"], setmat.inputs["Geometry"])
-    ng.links.new(setmat.outputs["Geometry"], gout.inputs[0])
-    return ng
+    def disc(ng):
+        node = ng.nodes.new("GeometryNodeMeshCircle")
+        node.fill_type = "NGON"
+        node.inputs["Vertices"].default_value = 8
+        node.inputs["Radius"].default_value = radius
+        return node
+
+    def facing_normal(ng):
+        normal = ng.nodes.new("GeometryNodeInputNamedAttribute")
+        normal.data_type = "FLOAT_VECTOR"
+        normal.inputs["Name"].default_value = NORMAL_ATTRIBUTE
+        align = ng.nodes.new("FunctionNodeAlignRotationToVector")
+        align.axis = "Z"  # the disc's own normal
+        ng.links.new(normal.outputs["Attribute"], align.inputs["Vector"])
+        return align
+    return _instancing_group("ScanLab Oriented Points", disc, facing_normal)
 
 
 def _object(name, data, collection, metadata):
