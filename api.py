@@ -16,7 +16,7 @@ from .core.capture import Capture
 from .core.errors import InputError, RegistryError, ScanLabError
 from .core.io.atomic import atomic_folder
 
-__all__ = ["stereo", "capture", "reconstruct", "scan", "save_result", "evaluate_result"]
+__all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
 
 
 def _as_image(a, what):
@@ -203,6 +203,45 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
             fuse_and_save(tmp, summary, [(cap, summary)], options,
                           subrange(progress, 0.6, 1.0), cancelled)
     summary["out"] = os.path.abspath(out)
+    return summary
+
+
+def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_focal=False,
+        params=None, overwrite=False, progress=None, cancelled=None):
+    """Structure from motion on a folder of photographs (one sequence, no known poses).
+
+    The images (PNG/JPEG, sorted by name, one size) become an in-memory ``orbit`` capture
+    (:func:`core.io.exchange.read_image_sequence`); the method runs as in :func:`reconstruct`
+    and writes the same files: ``sparse/`` (COLMAP text model), ``result.ply`` (sparse points)
+    and ``metrics.json``, in the reconstruction's own frame and scale (no ground truth).
+
+    Parameters
+    ----------
+    focal_px : float, optional
+        Focal length in pixels (principal point at the image centre); with ``estimate_focal``
+        only the starting guess.
+    estimate_focal : bool
+        Estimate the focal length (the rig's ``known_intrinsics`` false).
+
+    Returns
+    -------
+    dict
+        As :func:`reconstruct`, and ``frames`` (the number of images read).
+    """
+    from .core.io.exchange import read_image_sequence
+    if out is None:
+        raise InputError("sfm: give an output folder (out=...)")
+    m = registry.get(method)
+    m.check_rig("orbit")  # before reading the images: refuses methods of other rigs
+    cap = read_image_sequence(images_dir, focal_px, estimate_focal)
+    params = dict(params or {})
+    if estimate_focal and focal_px is not None:
+        params.setdefault("focal_px", focal_px)
+    values = m.resolve(params)
+    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+        summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
+    summary["out"] = os.path.abspath(out)
+    summary["frames"] = len(cap.frames)
     return summary
 
 

@@ -136,6 +136,24 @@ def _parser():
     s.add_argument("--force", action="store_true")
     fuse_args(s, views=False)
 
+    s = sub.add_parser("sfm", help="structure from motion on a folder of photographs: "
+                       "DIR/sparse/ (COLMAP text model), result.ply, metrics.json",
+                       description="IMAGES_DIR holds one image sequence (PNG/JPEG, sorted by "
+                       "name, all the same size). EXIF is not read: give the focal length in "
+                       "pixels or let the method estimate it.")
+    s.add_argument("images", metavar="IMAGES_DIR")
+    s.add_argument("--out", required=True, metavar="DIR")
+    focal = s.add_mutually_exclusive_group(required=True)
+    focal.add_argument("--focal-px", type=float, metavar="F", help="focal length in pixels "
+                       "(principal point at the image centre)")
+    focal.add_argument("--estimate-focal", action="store_true", help="estimate the focal "
+                       "length (start: 1.2 x the larger image edge, or --set focal_px=F)")
+    s.add_argument("--method", default="bundle_adjustment",
+                   choices=("bundle_adjustment", "factorization"))
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a method parameter (see 'scanlab methods')")
+    s.add_argument("--force", action="store_true", help="replace an existing output folder")
+
     s = sub.add_parser("stereo", help="disparity of a rectified image pair, as a PFM")
     s.add_argument("left", metavar="LEFT")
     s.add_argument("right", metavar="RIGHT")
@@ -285,6 +303,24 @@ def _cmd_reconstruct(args, progress):
                               params=_parse_set(args.set), overwrite=args.force,
                               progress=progress, **_fuse_options(args))
     _print_summary(summary)
+    return 0
+
+
+def _cmd_sfm(args, progress):
+    from . import api
+    summary = api.sfm(args.images, args.out, method=args.method, focal_px=args.focal_px,
+                      estimate_focal=args.estimate_focal, params=_parse_set(args.set),
+                      overwrite=args.force, progress=progress)
+    _print_summary(summary)
+    cm = summary["metrics"].get("cameras", {})
+    if "frames_placed" in cm:
+        parts = [f"{cm['frames_placed']} of {summary['frames']} images placed",
+                 f"{cm.get('points', '?')} points"]
+        if "reprojection_rms_px" in cm:
+            parts.append(f"reprojection RMS {cm['reprojection_rms_px']:.3g} px")
+        if "focal_px" in cm:
+            parts.append(f"focal length {cm['focal_px']:.1f} px")
+        print("  " + ", ".join(parts))
     return 0
 
 
@@ -466,7 +502,8 @@ def main(argv=None):
     handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
                "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
                "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo, "batch": _cmd_batch,
-               "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture}[args.command]
+               "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture,
+               "sfm": _cmd_sfm}[args.command]
     try:
         return handler(args, progress)
     except (ScanLabError, UsageError) as err:

@@ -106,6 +106,43 @@ def _result_picture(result, cap):
     return splat(result.points, ref, getattr(result, "colors", None))
 
 
+def camera_paths_image(true_centres, recovered_centres, size=240, margin=12):
+    """Two camera paths seen from above (world x right, y up): true wide green, recovered
+    thin red on top.
+
+    Parameters
+    ----------
+    true_centres, recovered_centres : (F, 3) float
+        Camera centres (metres, world frame), in frame order; NaN rows are skipped.
+    size, margin : int
+        Square image edge and border (pixels).
+
+    Returns
+    -------
+    (size, size, 3) float32 RGB image in [0, 1]
+    """
+    import cv2
+    paths = [np.asarray(p, np.float64)[:, :2] for p in (true_centres, recovered_centres)]
+    both = np.concatenate(paths)
+    both = both[np.all(np.isfinite(both), axis=1)]
+    canvas = np.full((size, size, 3), 255, np.uint8)
+    if not len(both):
+        return canvas.astype(np.float32) / 255
+    lo, hi = both.min(axis=0), both.max(axis=0)
+    scale = (size - 1 - 2 * margin) / max(float(np.max(hi - lo)), 1e-12)
+    mid = (lo + hi) / 2
+    # the true path wide and under the thin recovered one: both stay visible when they agree
+    for xy, bgr, width in zip(paths, ((0, 160, 0), (0, 0, 220)), (4, 1)):
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        px = np.stack([(size - 1) / 2 + (xy[:, 0] - mid[0]) * scale,
+                       (size - 1) / 2 - (xy[:, 1] - mid[1]) * scale], axis=1)
+        pts = np.round(px).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(canvas, [pts], False, bgr, width, cv2.LINE_AA)
+        for p in pts[:, 0]:                                   # a dot per camera
+            cv2.circle(canvas, (int(p[0]), int(p[1])), width + 1, bgr, -1, cv2.LINE_AA)
+    return canvas[..., ::-1].astype(np.float32) / 255
+
+
 def _normal_figures(folder, kind, name, result, cap):
     """A normal-map result's angular error against the ground truth (degrees, 0-10 on the
     turbo scale) and its albedo, when it has them."""
@@ -157,6 +194,12 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
         figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
         if res.kind == "normals":
             figures += _normal_figures(folder, kind, name, res, cap)
+        if res.kind == "cameras" and cap.meta.get("true_poses", True):
+            by_name = {c.name: c for c in cap.cameras}
+            figures.append((f"{name}: camera paths from above (green true, red recovered)",
+                            save_figure(folder, f"{kind}_{name}_paths", camera_paths_image(
+                                [by_name[c.name].center for c in res.cameras],
+                                [c.center for c in res.cameras]))))
         if res.kind == "cameras" and res.extras.get("tracks") is not None and \
                 not any(f[0].startswith("tracks") for f in figures):   # once per section
             from .core.sfm.tracking import track_plot_image

@@ -23,9 +23,9 @@ import re
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import Camera, intrinsics
 from ..capture import Capture, CaptureWriter
-from ..errors import CaptureError, FileFormatError, ScanLabError
+from ..errors import CaptureError, FileFormatError, InputError, ScanLabError
 from .atomic import atomic_folder, atomic_write_bytes, safe_join
 from .images import linear_to_srgb, read_image, write_png
 from .pfm import read_pfm, write_pfm
@@ -293,3 +293,68 @@ def _import_calibrated(folder, out, overwrite):
         if "bounds_min" in doc and "bounds_max" in doc:
             wr.set_object(doc.get("object", "object"), doc["bounds_min"], doc["bounds_max"])
     return os.path.abspath(out)
+
+
+_SEQUENCE_TYPES = (".png", ".jpg", ".jpeg")
+
+
+def read_image_sequence(folder, focal_px=None, estimate_focal=False):
+    """An in-memory ``orbit`` capture of a folder of photographs, for structure from motion.
+
+    The images (PNG or JPEG, sorted by file name, all the same size) become the frames, one
+    camera per image. No pose is known: the cameras carry placeholder poses (identity) and
+    ``meta["true_poses"]`` is False, so the methods leave the reconstruction in its own frame.
+    EXIF is not read.
+
+    Parameters
+    ----------
+    folder : str or path
+        Folder holding the images (other files are ignored).
+    focal_px : float, optional
+        Focal length in pixels; K puts the principal point at the image centre.
+    estimate_focal : bool
+        Let the method estimate the focal length (the rig's ``known_intrinsics`` false);
+        ``focal_px`` is then only the starting guess (default 1.2 times the larger image edge).
+
+    Returns
+    -------
+    core.capture.Capture
+        Gray float32 (H, W) images in [0, 1], one camera per image, named by the file name,
+        in file order.
+    """
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise CaptureError(f"image folder {folder} does not exist")
+    if focal_px is None and not estimate_focal:
+        raise InputError("give the focal length in pixels (--focal-px F) or let the method "
+                         "estimate it (--estimate-focal)")
+    if focal_px is not None and not (np.isfinite(focal_px) and focal_px > 0):
+        raise InputError(f"the focal length must be a positive number of pixels, got {focal_px}")
+    names = sorted(n for n in os.listdir(folder)
+                   if os.path.splitext(n)[1].lower() in _SEQUENCE_TYPES
+                   and os.path.isfile(os.path.join(folder, n)))
+    if len(names) < 3:
+        raise CaptureError(f"{folder} holds {len(names)} PNG/JPEG images; structure from motion "
+                           "needs at least 3 frames of one sequence")
+    arrays, cams, frames = {}, [], []
+    size = None
+    for i, name in enumerate(names):                  # loop over files; pixels vectorized
+        img = read_image(os.path.join(folder, name), gray=True)
+        if size is None:
+            size = img.shape
+        elif img.shape != size:
+            raise CaptureError(f"{os.path.join(folder, name)} is {img.shape[1]}x{img.shape[0]} "
+                               f"but {names[0]} is {size[1]}x{size[0]}; all images of a "
+                               "sequence must have the same size")
+        h, w = img.shape
+        K = intrinsics(w, h, focal_px if focal_px is not None else 1.2 * max(w, h))
+        # the file name is the camera's (and the COLMAP image's) name
+        cam = Camera(name, w, h, K, np.eye(3), np.zeros(3))
+        arrays[name] = img
+        cams.append(cam)
+        frames.append({"camera": cam.name, "image": name})
+    return Capture("orbit", cams, frames, arrays=arrays,
+                   rig_params={"frames": len(names), "path": "orbit", "orthographic": False,
+                               "known_intrinsics": not estimate_focal},
+                   meta={"source": "photos", "folder": os.path.abspath(folder),
+                         "true_poses": False, "images": names})

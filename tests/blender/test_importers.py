@@ -112,7 +112,8 @@ def test_normal_map_and_camera_set(empty_scene):
     np.testing.assert_allclose(px.reshape(-1, 4)[:, :3], [[0.5, 0.5, 1.0]] * (30 * 40))
     cs = R.CameraSet([cam], R.PointCloud(np.zeros((3, 3))))
     obj = importers.import_result(cs, "sfm")
-    child = [c for c in obj.children if c.type == "CAMERA"]
+    child = [c for c in obj.children
+             if c.type == "CAMERA" and c.get("scanlab_result") != "animated_camera"]
     assert len(child) == 1
     from scanlab.addon.convert import camera_from_blender
     bpy.context.view_layer.update()
