@@ -77,7 +77,7 @@ def _stripe_rows(img, thr, min_peak, max_width, gaussian, out_u, out_peak, out_c
         n = 0
         x = 0
         while x < W:
-            if img[y, x] <= thr:
+            if not img[y, x] > thr:  # also NaN: it must not start a run (x would not advance)
                 x += 1
                 continue
             x0 = x
@@ -158,6 +158,8 @@ def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
     if along not in ("rows", "columns"):
         raise InputError(f"along must be rows or columns, got {along!r}")
     a = np.ascontiguousarray(img if along == "rows" else img.T)
+    if not np.all(np.isfinite(a)):  # NaN / inf pixels carry no stripe
+        a = np.where(np.isfinite(a), a, np.float32(0.0))
     top = float(a.max()) if a.size else 0.0
     thr = np.float32(max(threshold * top, 1e-12))
     H = a.shape[0]

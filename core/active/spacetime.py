@@ -73,6 +73,10 @@ def run_spacetime(capture, params, progress=None, cancelled=None):
     R = pattern_stack(capture, "right", params["frames"])
     if L.shape[2] != R.shape[2]:
         raise CaptureError(f"left has {L.shape[2]} pattern frames, right {R.shape[2]}")
+    for name, stack in (("left", L), ("right", R)):
+        if not np.all(np.isfinite(stack)):
+            raise InputError(f"spacetime stereo: the {name} camera's pattern images contain NaN "
+                             "or inf values; replace them before matching")
     check_cancelled(cancelled)
     rp = rectify_pair(camL, camR, L, R)
     lo, hi = disparity_range(rp, capture.bounds)
