@@ -492,6 +492,15 @@ def normal_map_images(result, name):
     return images
 
 
+def _empty_node_material(name):
+    """A new material (a new name even if ``name`` exists) with an empty node tree."""
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender < 5 starts without nodes
+        mat.use_nodes = True
+    mat.node_tree.nodes.clear()
+    return mat, mat.node_tree
+
+
 def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", uv_map=None):
     """A material: UV > Image Texture (normals, Non-Color) > Normal Map (``space``) > Diffuse
     BSDF, whose colour is the albedo image (UV) or 0.8 grey.
@@ -503,11 +512,7 @@ def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", u
     ``uv_map`` names the UV map the images and tangents follow (default :data:`UV_MAP`).
     """
     uv_map = uv_map or UV_MAP
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
+    mat, nt = _empty_node_material(name)
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
     bsdf.inputs["Roughness"].default_value = 0.0
@@ -645,11 +650,7 @@ def _texture_beside(path):
 
 def texture_material(name, image):
     """A material: UV map > Image Texture (linear colour) > Principled BSDF base colour."""
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
+    mat, nt = _empty_node_material(name)
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 1.0

@@ -172,7 +172,11 @@ def _ensure_loaded():
 def methods(family=None, rig=None):
     """Registered methods, optionally only those of ``family`` or fitting ``rig``."""
     _ensure_loaded()
-    return [m for m in _METHODS.values()
+    # in FAMILIES order, then registration order, whichever family a caller imported first
+    # (the panel, the --set reference and shared operator properties depend on the order)
+    rank = {f: i for i, f in enumerate(FAMILIES)}
+    ordered = sorted(_METHODS.values(), key=lambda m: rank.get(m.family, len(rank)))
+    return [m for m in ordered
             if (family is None or m.family == family) and (rig is None or rig in m.rigs)]
 
 

@@ -50,7 +50,8 @@ def test_fused_mesh_is_watertight_and_on_the_true_surface(fused):
     assert metrics["method"] == "poisson" and metrics["views"] == 3 and metrics["watertight"]
     cap = Capture.load(out / "capture")
     mesh = read_ply(out / "mesh.ply")
-    ac = accuracy_completeness(mesh["points"], cap.surface_points(), cap.diagonal)
+    ac = accuracy_completeness(mesh["points"], cap.surface_points(), cap.diagonal,
+                               surface_normals=cap.surface_normals())
     # 90 % of the vertices within 1 % of the diagonal (a 64^3 grid; tof depth noise); the
     # unseen poles are closed by Poisson, so completeness at 1 % stays high
     assert ac["accuracy_rel"] < 0.01
