@@ -301,9 +301,9 @@ RIG_SECTIONS = [
      "Volumetric multi-view: turntable", "A textured cup on a turntable, 12 angles seen from "
      "two elevations (20 and 70 degrees, so the inside is seen); voxel methods.",
      ("visual_hull", "voxel_coloring", "space_carving")),
-    ("ring", "suzanne", {"views": 24, "resolution_x": 200, "resolution_y": 150, "samples": 8},
-     "Multi-view stereo: patch-based MVS", "24 cameras on a ring at 30 degrees around a "
-     "textured Suzanne; Furukawa-Ponce patches (oriented points, imported as discs) and a "
+    ("ring", DEMO_ASSET, {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
+     "Multi-view stereo: patch-based MVS", "24 cameras on a ring at 30 degrees around the "
+     "demo object; Furukawa-Ponce patches (oriented points, imported as discs) and a "
      "plane sweep per camera fused into one oriented point cloud.", ("pmvs", "plane_sweep")),
     ("stereo_array", DEMO_ASSET, {"cameras": 5, "resolution_x": 200, "resolution_y": 150,
                                   "samples": 8},

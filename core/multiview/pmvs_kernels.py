@@ -74,6 +74,20 @@ def _project(R, t, intr, ortho, c, X0, X1, X2):
 
 
 @numba.njit(inline="always", **_JIT)
+def _patch_cell(R, t, intr, ortho, j, centers_p, p, cell, ncy, ncx):
+    """Image cell (cx, cy) of patch p's centre in image j and its camera depth z; cx = -1
+    when it is behind the camera or outside the ncy x ncx cells."""
+    u, v, z = _project(R, t, intr, ortho, j, centers_p[p, 0], centers_p[p, 1], centers_p[p, 2])
+    if z <= 1e-9:
+        return -1, -1, z
+    cx = int(math.floor((u + 0.5) / cell))
+    cy = int(math.floor((v + 0.5) / cell))
+    if cx < 0 or cy < 0 or cx >= ncx or cy >= ncy:
+        return -1, -1, z
+    return cx, cy, z
+
+
+@numba.njit(inline="always", **_JIT)
 def _in_view(j, X0, X1, X2, N0, N1, N2, R, t, intr, ortho, size, centers, masks, use_mask,
              margin, cos_max):
     """Is the patch (X, N) geometrically visible in image j (the paper's V(p) test)?"""
@@ -515,13 +529,9 @@ def mark_cells(centers_p, vis, level, R, t, intr, ortho, size, cell, occ):
         for j in range(n):
             if vis[p, j] < level:
                 continue
-            u, v, z = _project(R, t, intr, ortho, j, centers_p[p, 0], centers_p[p, 1],
-                               centers_p[p, 2])
-            if z <= 1e-9:
-                continue
-            cx = int(math.floor((u + 0.5) / cell))
-            cy = int(math.floor((v + 0.5) / cell))
-            if 0 <= cx < occ.shape[2] and 0 <= cy < occ.shape[1]:
+            cx, cy, _ = _patch_cell(R, t, intr, ortho, j, centers_p, p, cell, occ.shape[1],
+                                    occ.shape[2])
+            if cx >= 0:
                 occ[j, cy, cx] += 1
 
 
@@ -550,13 +560,8 @@ def cell_lists(centers_p, vis, alive, R, t, intr, ortho, size, cell, ncy, ncx):
         for j in range(n):
             if vis[p, j] < 2:
                 continue
-            u, v, z = _project(R, t, intr, ortho, j, centers_p[p, 0], centers_p[p, 1],
-                               centers_p[p, 2])
-            if z <= 1e-9:
-                continue
-            cx = int(math.floor((u + 0.5) / cell))
-            cy = int(math.floor((v + 0.5) / cell))
-            if 0 <= cx < ncx and 0 <= cy < ncy:
+            cx, cy, z = _patch_cell(R, t, intr, ortho, j, centers_p, p, cell, ncy, ncx)
+            if cx >= 0:
                 q = (j * ncy + cy) * ncx + cx
                 key[p, j] = q
                 zz[p, j] = z
@@ -688,13 +693,8 @@ def filter_patches(centers_p, normals_p, score, vis, foot, alive, start, pid, de
         for j in range(n):
             if vis[p, j] < 2:
                 continue
-            u, v, z = _project(R, t, intr, ortho, j, centers_p[p, 0], centers_p[p, 1],
-                               centers_p[p, 2])
-            if z <= 1e-9:
-                continue
-            cx = int(math.floor((u + 0.5) / cell))
-            cy = int(math.floor((v + 0.5) / cell))
-            if cx < 0 or cy < 0 or cx >= ncx or cy >= ncy:
+            cx, cy, z = _patch_cell(R, t, intr, ortho, j, centers_p, p, cell, ncy, ncx)
+            if cx < 0:
                 continue
             nv += 1
             qc = (j * ncy + cy) * ncx + cx
