@@ -302,9 +302,10 @@ RIG_SECTIONS = [
      "two elevations (20 and 70 degrees, so the inside is seen); voxel methods.",
      ("visual_hull", "voxel_coloring", "space_carving")),
     ("ring", DEMO_ASSET, {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
-     "Multi-view stereo: patch-based MVS", "24 cameras on a ring at 30 degrees around the "
-     "demo object; Furukawa-Ponce patches (oriented points, imported as discs) and a "
-     "plane sweep per camera fused into one oriented point cloud.", ("pmvs", "plane_sweep")),
+     "Multi-view stereo: plane sweep", "24 cameras on a ring at 30 degrees around the demo "
+     "object; a plane sweep per camera (best half of the views), the depth maps fused into one "
+     "oriented point cloud. (pmvs is not run here: on rendered objects its expansion does not "
+     "converge yet.)", ("plane_sweep",)),
     ("stereo_array", DEMO_ASSET, {"cameras": 5, "resolution_x": 200, "resolution_y": 150,
                                   "samples": 8},
      "Multi-view stereo: multi-baseline", "Five parallel cameras on a line with equal "
