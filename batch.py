@@ -76,6 +76,9 @@ _METHOD_KEYS = {"name", "grid", "label", "rigs"}
 _MESH_EXTS = (".obj", ".ply", ".stl", ".glb", ".gltf", ".blend")
 #: One capture at a time per worker process: bpy is one scene, not thread-safe.
 _BPY_LOCK = threading.Lock()
+#: Render threads of a worker's Cycles (set by the embedded cluster to cores // workers, as
+#: NUMBA_NUM_THREADS): workers that each render on every core only take turns on them.
+THREADS_ENV = "SCANLAB_WORKER_THREADS"
 
 
 # --- the plan ----------------------------------------------------------------------------------
@@ -385,6 +388,29 @@ def _forget_inherited_blender_paths():
         sys.path[:] = [p for p in sys.path if not _BLENDER_SCRIPTS.search(p)]
 
 
+def _fix_render_threads():
+    """Make every scene this process loads render with ``$SCANLAB_WORKER_THREADS`` threads.
+
+    ``api.capture`` starts from a new empty file each time, so the setting goes in a persistent
+    ``load_post`` handler (installed once per process) rather than on the current scene."""
+    import bpy
+    try:
+        threads = int(os.environ.get(THREADS_ENV, "0"))
+    except ValueError:
+        raise InputError(f"{THREADS_ENV} must be a whole number of render threads, got "
+                         f"{os.environ[THREADS_ENV]!r}; unset it to render on every core") from None
+    if threads <= 0 or any(getattr(h, "__name__", "") == "_scanlab_worker_threads"
+                           for h in bpy.app.handlers.load_post):
+        return
+
+    @bpy.app.handlers.persistent
+    def _scanlab_worker_threads(*_args):
+        for scene in bpy.data.scenes:
+            scene.render.threads_mode, scene.render.threads = "FIXED", threads
+
+    bpy.app.handlers.load_post.append(_scanlab_worker_threads)
+
+
 def capture_task(task, out, force=False):
     """Render one capture of the plan into ``out/<object>/<rig>/capture`` (a worker's job).
 
@@ -407,6 +433,7 @@ def capture_task(task, out, force=False):
         if state == "foreign" and not force:
             return dict(info, error=_refuse_foreign(folder, meta))
         _forget_inherited_blender_paths()
+        _fix_render_threads()
         from . import api
         from .core.io.atomic import atomic_folder
         from .core.io.images import write_png
@@ -513,22 +540,37 @@ def _dashboard_text(client):
     return f"Dask dashboard: {client.dashboard_link}"
 
 
+_QUIET_DASK = {"distributed.worker.profile.enabled": False,
+               "distributed.admin.tick.interval": "1s",
+               "distributed.admin.system-monitor.interval": "5s",
+               "distributed.admin.system-monitor.disk": False,
+               "distributed.worker.memory.monitor-interval": "1s"}
+
+
 def _start_cluster(workers, log):
     import logging
     import importlib.util
+    import dask
     from distributed import Client, LocalCluster
     cores = os.cpu_count() or 1
     n = workers or cores
-    env = {"NUMBA_NUM_THREADS": str(max(1, cores // n))}
+    threads = str(max(1, cores // n))
+    env = {"NUMBA_NUM_THREADS": threads, THREADS_ENV: threads}
     if "NUMBA_CACHE_DIR" in os.environ:
         env["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
     has_bokeh = importlib.util.find_spec("bokeh") is not None
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=":8787" if has_bokeh else None,
-                           silence_logs=logging.ERROR, env=env)
-    log(f"LocalCluster {cluster.scheduler_address}: {n} worker processes, 1 thread and "
-        f"NUMBA_NUM_THREADS={env['NUMBA_NUM_THREADS']} each")
-    return cluster, Client(cluster)
+    # the tasks fill every core, so Dask's own sampling would take CPU from them: the statistical
+    # profiler (the running task's stack every 10 ms), the event-loop health tick (20 ms), the
+    # system and memory monitors (0.5 s, 0.1 s). Measured idle, 2 workers: 0.086 of a core with
+    # the defaults, 0.014 with these. The nannies pass the configuration to their workers.
+    with dask.config.set(_QUIET_DASK):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=":8787" if has_bokeh else None,
+                               silence_logs=logging.ERROR, env=env)
+        client = Client(cluster)
+    log(f"LocalCluster {cluster.scheduler_address}: {n} worker processes, 1 task, "
+        f"{threads} render and numba thread(s) each")
+    return cluster, client
 
 
 def _clean_partials(out, plan):

@@ -170,6 +170,7 @@ def _parser():
     s.add_argument("--mask", metavar="MASK.png", help="non-occluded mask (255 = evaluated)")
     s.add_argument("--threshold", type=float, default=1.0)
     s.add_argument("--error-image", metavar="PNG", help="where to write the error image")
+    s.add_argument("--force", action="store_true", help="replace an existing error image")
 
     s = sub.add_parser("align", help="ICP: align SOURCE.ply to TARGET.ply; prints the 4x4 "
                        "transform and the RMSE")
@@ -382,6 +383,8 @@ def _cmd_evaluate(args, progress):
     from .core.errors import FileFormatError
     from .core.io.images import read_image, write_png
     from .core.io.pfm import read_pfm
+    out = args.error_image or os.path.splitext(args.disparity)[0] + "_error.png"
+    _refuse_existing(out, args.force)
     disp, gt = read_pfm(args.disparity), read_pfm(args.ground_truth)
     if disp.shape != gt.shape:
         raise FileFormatError(f"{args.disparity} is {disp.shape[1]}x{disp.shape[0]} but "
@@ -401,7 +404,6 @@ def _cmd_evaluate(args, progress):
         mean = float(err[have].mean()) if have.any() else float("nan")
         print(f"  {name:<7} bad {bad[m].mean() * 100:6.2f} %   mean abs error {mean:.3f} px   "
               f"({int(m.sum())} pixels, {have.sum() / max(1, m.sum()) * 100:.1f} % with an estimate)")
-    out = args.error_image or os.path.splitext(args.disparity)[0] + "_error.png"
     img = np.zeros(gt.shape + (3,), np.float32)
     e = np.clip(np.nan_to_num(err, nan=args.threshold * 4) / (args.threshold * 4), 0, 1)
     img[..., 0] = np.where(known, e, 0)

@@ -322,8 +322,7 @@ RIG_SECTIONS = [
     ("structured_light", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 8},
      "Active: structured light", "A projector (a spot light with an image texture) shows Gray "
      "codes and phase-shifted sinusoids; one camera."),
-    ("laser_sheet", "sphere", {"resolution_x": 200, "resolution_y": 150, "samples": 16,
-                               "steps": 40},
+    ("laser_sheet", "sphere", {"resolution_x": 200, "resolution_y": 150, "steps": 40},
      "Active: laser sheet", "A laser plane swept across the object, one camera."),
     ("shadow", "sphere", {"resolution_x": 160, "resolution_y": 120, "samples": 16, "steps": 100},
      "Active: shadow scanning", "A desk lamp and a stick whose shadow sweeps the object "

@@ -22,6 +22,26 @@ ASSETS = ("demo", "sphere", "cup", "suzanne")
 OBJECT_PASS_INDEX = 1
 
 
+def _object_space_diffuse(name, build_color):
+    """The material ``name``: a Diffuse BSDF (roughness 0) coloured from object-space position.
+
+    ``build_color(node_tree, vector)`` adds the colour nodes fed by ``vector`` (the Texture
+    Coordinate node's Object output, metres) and returns the colour output socket. An existing
+    material of that name is reused as it is.
+    """
+    mat, created = node_material(name)
+    if not created:
+        return mat
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Roughness"].default_value = 0.0
+    coord = nt.nodes.new("ShaderNodeTexCoord")
+    nt.links.new(build_color(nt, coord.outputs["Object"]), bsdf.inputs["Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
 def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.08, 0.06, 0.05),
                    detail=2.0):
     """A Diffuse BSDF whose colour is two octaves of fractal noise in object space.
@@ -41,43 +61,36 @@ def noise_material(name, scale=20.0, seed=0.0, base=(0.75, 0.55, 0.35), dark=(0.
     base, dark : (3,) float
         Linear RGB of the light and dark ends of the pattern.
     """
-    mat, created = node_material(name)
-    if not created:
-        return mat
-    nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Roughness"].default_value = 0.0
-    coord = nt.nodes.new("ShaderNodeTexCoord")
-    coarse = nt.nodes.new("ShaderNodeTexNoise")
-    fine = nt.nodes.new("ShaderNodeTexNoise")
-    for node, s, w in ((coarse, scale, seed), (fine, scale * 4.0, seed + 17.0)):
-        node.noise_dimensions = "4D"
-        node.inputs["Scale"].default_value = s
-        node.inputs["W"].default_value = w
-        node.inputs["Detail"].default_value = detail
-        node.inputs["Roughness"].default_value = 0.6
-        nt.links.new(coord.outputs["Object"], node.inputs["Vector"])
-    mix = nt.nodes.new("ShaderNodeMath")
-    mix.operation = "MULTIPLY_ADD"  # coarse * 0.6 + fine * 0.4 (via the addend below)
-    mix.inputs[1].default_value = 0.6
-    add = nt.nodes.new("ShaderNodeMath")
-    add.operation = "MULTIPLY_ADD"
-    add.inputs[1].default_value = 0.4
-    nt.links.new(fine.outputs["Fac"], add.inputs[0])
-    nt.links.new(coarse.outputs["Fac"], mix.inputs[0])
-    nt.links.new(add.outputs[0], mix.inputs[2])
-    add.inputs[2].default_value = 0.0
-    ramp = nt.nodes.new("ShaderNodeValToRGB")
-    # The mixed noise concentrates around 0.5: stretch 0.44..0.56 to full contrast.
-    ramp.color_ramp.elements[0].position = 0.44
-    ramp.color_ramp.elements[0].color = (*dark, 1.0)
-    ramp.color_ramp.elements[1].position = 0.56
-    ramp.color_ramp.elements[1].color = (*base, 1.0)
-    nt.links.new(mix.outputs[0], ramp.inputs["Fac"])
-    nt.links.new(ramp.outputs["Color"], bsdf.inputs["Color"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    return mat
+    def two_octaves(nt, vector):
+        coarse = nt.nodes.new("ShaderNodeTexNoise")
+        fine = nt.nodes.new("ShaderNodeTexNoise")
+        for node, s, w in ((coarse, scale, seed), (fine, scale * 4.0, seed + 17.0)):
+            node.noise_dimensions = "4D"
+            node.inputs["Scale"].default_value = s
+            node.inputs["W"].default_value = w
+            node.inputs["Detail"].default_value = detail
+            node.inputs["Roughness"].default_value = 0.6
+            nt.links.new(vector, node.inputs["Vector"])
+        mix = nt.nodes.new("ShaderNodeMath")
+        mix.operation = "MULTIPLY_ADD"  # coarse * 0.6 + fine * 0.4 (via the addend below)
+        mix.inputs[1].default_value = 0.6
+        add = nt.nodes.new("ShaderNodeMath")
+        add.operation = "MULTIPLY_ADD"
+        add.inputs[1].default_value = 0.4
+        nt.links.new(fine.outputs["Fac"], add.inputs[0])
+        nt.links.new(coarse.outputs["Fac"], mix.inputs[0])
+        nt.links.new(add.outputs[0], mix.inputs[2])
+        add.inputs[2].default_value = 0.0
+        ramp = nt.nodes.new("ShaderNodeValToRGB")
+        # The mixed noise concentrates around 0.5: stretch 0.44..0.56 to full contrast.
+        ramp.color_ramp.elements[0].position = 0.44
+        ramp.color_ramp.elements[0].color = (*dark, 1.0)
+        ramp.color_ramp.elements[1].position = 0.56
+        ramp.color_ramp.elements[1].color = (*base, 1.0)
+        nt.links.new(mix.outputs[0], ramp.inputs["Fac"])
+        return ramp.outputs["Color"]
+
+    return _object_space_diffuse(name, two_octaves)
 
 
 def color_noise_material(name, scale=15.0, seed=3.0, contrast=(0.35, 0.65)):
@@ -89,35 +102,28 @@ def color_noise_material(name, scale=15.0, seed=3.0, contrast=(0.35, 0.65)):
     point looks the same from every camera; ``contrast`` is the band of the noise (which
     concentrates around 0.5) stretched to albedo 0.05 .. 0.85.
     """
-    mat, created = node_material(name)
-    if not created:
-        return mat
-    nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Roughness"].default_value = 0.0
-    coord = nt.nodes.new("ShaderNodeTexCoord")
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.noise_dimensions = "4D"
-    noise.inputs["Scale"].default_value = scale
-    noise.inputs["W"].default_value = seed
-    noise.inputs["Detail"].default_value = 1.0
-    noise.inputs["Roughness"].default_value = 0.5
-    nt.links.new(coord.outputs["Object"], noise.inputs["Vector"])
-    stretch = nt.nodes.new("ShaderNodeMapRange")
-    stretch.data_type = "FLOAT_VECTOR"
-    stretch.clamp = True
-    # the vector sockets share their names with the float ones: select by identifier
-    sockets = {i.identifier: i for i in stretch.inputs}
-    lo, hi = contrast
-    sockets["From_Min_FLOAT3"].default_value = (lo, lo, lo)
-    sockets["From_Max_FLOAT3"].default_value = (hi, hi, hi)
-    sockets["To_Min_FLOAT3"].default_value = (0.05, 0.05, 0.05)
-    sockets["To_Max_FLOAT3"].default_value = (0.85, 0.85, 0.85)
-    nt.links.new(noise.outputs["Color"], stretch.inputs["Vector"])
-    nt.links.new(stretch.outputs["Vector"], bsdf.inputs["Color"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-    return mat
+    def stretched_noise(nt, vector):
+        noise = nt.nodes.new("ShaderNodeTexNoise")
+        noise.noise_dimensions = "4D"
+        noise.inputs["Scale"].default_value = scale
+        noise.inputs["W"].default_value = seed
+        noise.inputs["Detail"].default_value = 1.0
+        noise.inputs["Roughness"].default_value = 0.5
+        nt.links.new(vector, noise.inputs["Vector"])
+        stretch = nt.nodes.new("ShaderNodeMapRange")
+        stretch.data_type = "FLOAT_VECTOR"
+        stretch.clamp = True
+        # the vector sockets share their names with the float ones: select by identifier
+        sockets = {i.identifier: i for i in stretch.inputs}
+        lo, hi = contrast
+        sockets["From_Min_FLOAT3"].default_value = (lo, lo, lo)
+        sockets["From_Max_FLOAT3"].default_value = (hi, hi, hi)
+        sockets["To_Min_FLOAT3"].default_value = (0.05, 0.05, 0.05)
+        sockets["To_Max_FLOAT3"].default_value = (0.85, 0.85, 0.85)
+        nt.links.new(noise.outputs["Color"], stretch.inputs["Vector"])
+        return stretch.outputs["Vector"]
+
+    return _object_space_diffuse(name, stretched_noise)
 
 
 def _mesh_object(name, verts, faces, smooth=True):
@@ -188,28 +194,29 @@ def _cup():
     return _mesh_object("Cup", verts, faces)
 
 
-def _sphere():
+def _bmesh_object(name, create, smooth=True):
+    """A mesh object linked to the scene, its mesh made by ``create(bm)`` (a bmesh.ops call)."""
     bm = bmesh.new()
-    bmesh.ops.create_uvsphere(bm, u_segments=64, v_segments=32, radius=0.5)
-    me = bpy.data.meshes.new("Sphere")
+    create(bm)
+    me = bpy.data.meshes.new(name)
     bm.to_mesh(me)
     bm.free()
-    me.shade_smooth()
-    obj = bpy.data.objects.new("Sphere", me)
+    if smooth:
+        me.shade_smooth()
+    obj = bpy.data.objects.new(name, me)
     bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def _sphere():
+    obj = _bmesh_object("Sphere", lambda bm: bmesh.ops.create_uvsphere(
+        bm, u_segments=64, v_segments=32, radius=0.5))
     obj.location = (0.0, 0.0, 0.5)
     return obj
 
 
 def _suzanne():
-    bm = bmesh.new()
-    bmesh.ops.create_monkey(bm)
-    me = bpy.data.meshes.new("Suzanne")
-    bm.to_mesh(me)
-    bm.free()
-    me.shade_smooth()
-    obj = bpy.data.objects.new("Suzanne", me)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = _bmesh_object("Suzanne", bmesh.ops.create_monkey)
     mod = obj.modifiers.new("Subdivision", "SUBSURF")
     mod.levels = mod.render_levels = 2
     # Suzanne faces -Y, towards the default rig; lift her so she rests on z = 0.
@@ -219,13 +226,8 @@ def _suzanne():
 
 
 def _ground(size=8.0):
-    bm = bmesh.new()
-    bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=size / 2)
-    me = bpy.data.meshes.new("Ground")
-    bm.to_mesh(me)
-    bm.free()
-    obj = bpy.data.objects.new("Ground", me)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = _bmesh_object("Ground", lambda bm: bmesh.ops.create_grid(
+        bm, x_segments=1, y_segments=1, size=size / 2), smooth=False)
     obj.data.materials.append(noise_material("ScanLab Ground", scale=8.0, seed=5.0,
                                              base=(0.45, 0.5, 0.55), dark=(0.04, 0.05, 0.06)))
     obj.pass_index = 0

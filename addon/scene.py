@@ -27,16 +27,34 @@ def reset_scene():
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.use_denoising = False
-    world = bpy.data.worlds.new("ScanLab World")
+    scene.world = uniform_world("ScanLab World", 0.3, 1.0)
+    return scene
+
+
+def uniform_world(name, grey, strength):
+    """A new world of one uniform grey, for Cycles (Background node) and the viewport alike.
+
+    Parameters
+    ----------
+    name : str
+    grey : float
+        Linear value of each of R, G and B.
+    strength : float
+        Background strength (0: a black world that lights nothing).
+
+    Returns
+    -------
+    bpy.types.World
+    """
+    world = bpy.data.worlds.new(name)
     if world.node_tree is None:  # Blender < 5 starts without nodes
         world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
     if bg is not None:
-        bg.inputs["Color"].default_value = (0.3, 0.3, 0.3, 1.0)
-        bg.inputs["Strength"].default_value = 1.0
-    world.color = (0.3, 0.3, 0.3)
-    scene.world = world
-    return scene
+        bg.inputs["Color"].default_value = (grey, grey, grey, 1.0)
+        bg.inputs["Strength"].default_value = strength
+    world.color = (grey, grey, grey)
+    return world
 
 
 def _new_objects(before):
@@ -101,10 +119,15 @@ def load_object(spec, object_name=None):
         if ext == ".obj":
             bpy.ops.wm.obj_import(filepath=path)
         elif ext == ".ply":
+            # Blender's importer aborts the process on some headers (a count beyond int32)
+            from ..core.io.ply import read_ply_header
+            read_ply_header(path)  # FileFormatError naming the file and the header line
             bpy.ops.wm.ply_import(filepath=path)
         elif ext == ".stl":
             bpy.ops.wm.stl_import(filepath=path)
         else:
+            from ..core.io.gltf import check_gltf
+            check_gltf(path)  # Blender's importer crashes on some degenerate primitives
             bpy.ops.import_scene.gltf(filepath=path)
     except RuntimeError as err:
         raise InputError(f"Blender could not import {spec}: {str(err).strip()}") from None
@@ -117,8 +140,12 @@ def load_object(spec, object_name=None):
 
 
 def _append_from_blend(path, object_name):
-    with bpy.data.libraries.load(path, link=False) as (src, _dst):
-        available = list(src.objects)
+    try:
+        with bpy.data.libraries.load(path, link=False) as (src, _dst):
+            available = list(src.objects)
+    except OSError as err:  # not a .blend, truncated, or from a newer Blender
+        raise InputError(f"Blender cannot read {path}: {str(err).strip()}; save it again "
+                         "from Blender") from None
     if object_name is None:
         raise InputError(f"{path} is a .blend file: name the object to scan (--object NAME); "
                          f"it has {', '.join(available) or 'no objects'}")

@@ -204,6 +204,7 @@ def bench_example_based():
 
 def bench_helmholtz():
     from scanlab.core import registry
+    from scanlab.core.metrics import worst_view_cosine
     from scanlab.core.photometric import synthetic as S
     from scanlab.core.photometric.lambertian import angular_error
 
@@ -216,12 +217,7 @@ def bench_helmholtz():
     t, r = _best(lambda: meth.run(cap, p), 1)
     cam = cap.camera()
     gd, gn, m = cap.gt(cam.name, "depth"), cap.gt(cam.name, "normals"), cap.gt(cam.name, "mask")
-    pts = cam.backproject(gd)
-    vis = np.full(m.shape, np.inf)
-    for c in cap.cameras:
-        v = c.center - pts
-        v /= np.linalg.norm(v, axis=-1, keepdims=True)
-        vis = np.minimum(vis, np.sum(v * gn, axis=-1))
+    vis = worst_view_cosine(cam.backproject(gd), gn, [c.center for c in cap.cameras])
     near, far = r.extras["depth_range"]
     en = angular_error(r.normals, gn, m)
     ed = np.abs(r.depth - gd) / (far - near)

@@ -37,76 +37,87 @@ def _timed(fn, repeat=1):
     return best, out
 
 
-def bench_icp(o3d):
-    print("ICP point-to-plane, two scans of an asymmetric object, 10 deg / 5 % misalignment")
+def _icp_case():
+    """Two scans of the asymmetric bumpy object, the second moved by a known misalignment.
+
+    Returns
+    -------
+    diag : float
+        Bounding-box diagonal of the object (metres).
+    target : (N, 3) float64
+        The first scan.
+    source : (M, 3) float64
+        The second scan moved by ``misalignment``.
+    misalignment : (4, 4) float64
+        10 deg about a skew axis and 5 % of the diagonal.
+    """
     pts, nrm = bumpy_object(150_000)
     diag = diagonal(pts)
-    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
-    B = pts[scan_of(pts, nrm, [0.7071, 0.7071, 0.3])]
+    target = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
+    scan_b = pts[scan_of(pts, nrm, [0.7071, 0.7071, 0.3])]
     axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-    M = rigid(rodrigues(np.radians(10) * axis), 0.05 * diag * np.array([0.6, 0.64, -0.48]))
-    Bm = transform_points(M, B)
+    misalignment = rigid(rodrigues(np.radians(10) * axis),
+                         0.05 * diag * np.array([0.6, 0.64, -0.48]))
+    return diag, target, transform_points(misalignment, scan_b), misalignment
+
+
+def _pose_error(transform, misalignment, diag):
+    """Rotation (deg) and translation (fraction of ``diag``) left of ``misalignment`` after
+    ``transform``, as printed."""
+    E = np.asarray(transform) @ misalignment
+    return (f"rot err {rotation_angle_deg(E[:3, :3]):.5f} deg  "
+            f"trans err {np.linalg.norm(E[:3, 3]) / diag:.2e} diag")
+
+
+def _open3d_icp(o3d, source, target, misalignment, diag, t_ours, point_to_plane):
+    """Open3D's ICP on the same clouds at two maximum correspondence distances (10 and 30 %
+    of the diagonal), with the time ratio to ours (``t_ours``, seconds)."""
+    reg = o3d.pipelines.registration
+    if point_to_plane:
+        estimation, iterations, note = reg.TransformationEstimationPointToPlane(), 60, \
+            " (incl. target normals)"
+    else:
+        estimation, iterations, note = reg.TransformationEstimationPointToPoint(), 200, ""
+    for frac in (0.1, 0.3):
+        def run():
+            s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source))
+            tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+            if point_to_plane:
+                tg.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+            return reg.registration_icp(s, tg, frac * diag, np.eye(4), estimation,
+                                        reg.ICPConvergenceCriteria(max_iteration=iterations))
+
+        t2, r2 = _timed(run, repeat=2)
+        print(f"  open3d : {t2 * 1000:7.0f} ms{note}  "
+              f"{_pose_error(r2.transformation, misalignment, diag)}  "
+              f"rmse {r2.inlier_rmse / diag:.2e} diag  (max corr. distance {frac * 100:.0f} % "
+              f"diag)  ratio ours/open3d {t_ours / t2:.2f}x")
+
+
+def bench_icp(o3d):
+    print("ICP point-to-plane, two scans of an asymmetric object, 10 deg / 5 % misalignment")
+    diag, A, Bm, M = _icp_case()
     icp(Bm[:3000], A[:3000])  # warm-up (numba)
     print(f"  source {len(Bm)} points, target {len(A)} points")
     t, res = _timed(lambda: icp(Bm, A), repeat=2)
-    E = res.transform @ M
-    print(f"  ours   : {t * 1000:7.0f} ms (incl. target normals)  rot err "
-          f"{rotation_angle_deg(E[:3, :3]):.5f} deg  trans err "
-          f"{np.linalg.norm(E[:3, 3]) / diag:.2e} "
-          f"diag  rmse {res.rmse / diag:.2e} diag  iters {res.iterations}")
-    if o3d is None:
-        return
-    reg = o3d.pipelines.registration
-    for frac in (0.1, 0.3):
-        def run():
-            s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Bm))
-            tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(A))
-            tg.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
-            return reg.registration_icp(s, tg, frac * diag, np.eye(4),
-                                        reg.TransformationEstimationPointToPlane(),
-                                        reg.ICPConvergenceCriteria(max_iteration=60))
-
-        t2, r2 = _timed(run, repeat=2)
-        E2 = np.asarray(r2.transformation) @ M
-        print(f"  open3d : {t2 * 1000:7.0f} ms (incl. target normals)  rot err "
-              f"{rotation_angle_deg(E2[:3, :3]):.5f} deg  trans err "
-              f"{np.linalg.norm(E2[:3, 3]) / diag:.2e} diag  rmse {r2.inlier_rmse / diag:.2e} diag"
-              f"  (max corr. distance {frac * 100:.0f} % diag)  ratio ours/open3d {t / t2:.2f}x")
+    print(f"  ours   : {t * 1000:7.0f} ms (incl. target normals)  "
+          f"{_pose_error(res.transform, M, diag)}  rmse {res.rmse / diag:.2e} diag  "
+          f"iters {res.iterations}")
+    if o3d is not None:
+        _open3d_icp(o3d, Bm, A, M, diag, t, point_to_plane=True)
 
 
 def bench_icp_point_to_point(o3d):
     """Point-to-point on the same clouds: ours (closest point on the target surface, boundary
     rejection, Anderson acceleration) against Open3D's point-to-point (nearest samples)."""
     print("ICP point-to-point, same clouds, 10 deg / 5 % misalignment")
-    pts, nrm = bumpy_object(150_000)
-    diag = diagonal(pts)
-    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
-    B = pts[scan_of(pts, nrm, [0.7071, 0.7071, 0.3])]
-    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-    M = rigid(rodrigues(np.radians(10) * axis), 0.05 * diag * np.array([0.6, 0.64, -0.48]))
-    Bm = transform_points(M, B)
+    diag, A, Bm, M = _icp_case()
     icp(Bm[:3000], A[:3000], method="point_to_point")  # warm-up
     t, res = _timed(lambda: icp(Bm, A, method="point_to_point"), repeat=2)
-    E = res.transform @ M
-    print(f"  ours   : {t * 1000:7.0f} ms  rot err {rotation_angle_deg(E[:3, :3]):.5f} deg  "
-          f"trans err {np.linalg.norm(E[:3, 3]) / diag:.2e} diag  rmse {res.rmse / diag:.2e} "
-          f"diag  iters {res.iterations}")
-    if o3d is None:
-        return
-    reg = o3d.pipelines.registration
-    for frac in (0.1, 0.3):
-        def run():
-            s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Bm))
-            tg = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(A))
-            return reg.registration_icp(s, tg, frac * diag, np.eye(4),
-                                        reg.TransformationEstimationPointToPoint(),
-                                        reg.ICPConvergenceCriteria(max_iteration=200))
-
-        t2, r2 = _timed(run, repeat=2)
-        E2 = np.asarray(r2.transformation) @ M
-        print(f"  open3d : {t2 * 1000:7.0f} ms  rot err {rotation_angle_deg(E2[:3, :3]):.5f} deg  "
-              f"trans err {np.linalg.norm(E2[:3, 3]) / diag:.2e} diag  (max corr. distance "
-              f"{frac * 100:.0f} % diag)  ratio ours/open3d {t / t2:.2f}x")
+    print(f"  ours   : {t * 1000:7.0f} ms  {_pose_error(res.transform, M, diag)}  "
+          f"rmse {res.rmse / diag:.2e} diag  iters {res.iterations}")
+    if o3d is not None:
+        _open3d_icp(o3d, Bm, A, M, diag, t, point_to_plane=False)
 
 
 def _torus_error(v, major, minor):

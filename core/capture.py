@@ -37,6 +37,7 @@ from .io.ply import read_ply, write_ply
 CAPTURE_VERSION = 1
 CAPTURE_FILE = "capture.json"
 _MAX_JSON_BYTES = 64 * 1024 * 1024
+_MAX_NPY_ITEMS = 1 << 30  # a ground-truth array: (H, W, 3) of a 2^28-pixel image at most
 
 
 class Capture:
@@ -278,6 +279,7 @@ class Capture:
                           ("meta", dict)):
             if key in doc and doc[key] is not None and not isinstance(doc[key], kind):
                 raise CaptureError(f"{where}: field {key!r} must be a{'n object' if kind is dict else ' list'}")
+        _check_lights(doc.get("lights") or [], where)
         obj = doc.get("object") or {}
         for key in ("bounds_min", "bounds_max"):
             if key in obj:
@@ -295,14 +297,46 @@ class Capture:
                    meta=doc.get("meta") or {}, root=root, units=doc.get("units", "m"))
 
 
+def _is_number(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+
+
+def _check_lights(lights, where):
+    """The light fields methods read (shadow lamp, Helmholtz positions, photometric suns)."""
+    for i, light in enumerate(lights):
+        w = f"{where}: lights[{i}]"
+        if not isinstance(light, dict):
+            raise CaptureError(f"{w} must be an object (name, type, position, direction, "
+                               "strength)")
+        name = light.get("name", f"light_{i}")
+        if not isinstance(name, str) or not name:
+            raise CaptureError(f"{w}.name must be a non-empty string, got {name!r}")
+        if "type" in light and not isinstance(light["type"], str):
+            raise CaptureError(f"{w}.type must be a string such as 'sun' or 'point'")
+        for key in ("position", "direction"):
+            v = light.get(key)
+            if key in light and not (isinstance(v, list) and len(v) == 3 and
+                                      all(_is_number(x) for x in v)):
+                raise CaptureError(f"{w}.{key} must be a list of 3 finite numbers, got {v!r}")
+        if light.get("strength") is not None and not _is_number(light["strength"]):
+            raise CaptureError(f"{w}.strength must be a finite number, got "
+                               f"{light['strength']!r}")
+
+
 def _read_float(path):
     if path.lower().endswith(".pfm"):
         return read_pfm(path)
     if path.lower().endswith(".npy"):
         try:
-            return np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as err:
+            # mapped first: a header declaring a huge shape fails against the file's size
+            # instead of allocating it
+            mapped = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (ValueError, OSError, EOFError) as err:
             raise CaptureError(f"{path} is not a readable .npy array: {err}") from None
+        if mapped.size > _MAX_NPY_ITEMS:
+            raise CaptureError(f"{path}: a .npy array of shape {mapped.shape} is too large "
+                               f"(more than {_MAX_NPY_ITEMS} values)")
+        return np.array(mapped)
     return read_image(path)
 
 

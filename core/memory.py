@@ -41,7 +41,17 @@ def check_allocation(what, shape, itemsize, hint=""):
     limit = limit_bytes()
     if need > limit:
         raise MemoryLimitError(
-            f"the {what} {tuple(int(s) for s in shape)} needs {need / 1024 ** 2:.0f} MB, over the "
-            f"limit of {limit / 1024 ** 2:.0f} MB; {hint or 'reduce its size'} "
+            f"the {what} {tuple(int(s) for s in shape)} needs {_megabytes(need)}, over the "
+            f"limit of {_megabytes(limit)}; {hint or 'reduce its size'} "
             "(or raise SCANLAB_MEMORY_LIMIT_MB)")
     return need
+
+
+def _megabytes(nbytes):
+    """'12 MB', '0.25 MB' or '3 KB': a size readable at every scale."""
+    mb = nbytes / 1024 ** 2
+    if mb >= 10:
+        return f"{mb:.0f} MB"
+    if mb >= 0.01:
+        return f"{mb:.2f} MB"
+    return f"{nbytes / 1024:.1f} KB"

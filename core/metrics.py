@@ -125,3 +125,34 @@ def accuracy_completeness(points, surface, diagonal, fraction=0.9, threshold=0.0
         "within_1pct": float(np.mean(d_acc <= 0.01 * diagonal)),
         "points": int(len(pts)),
     }
+
+
+def worst_view_cosine(points, normals, centers):
+    """Smallest cosine, over the cameras, between each surface normal and the direction from
+    its point to a camera centre: how obliquely the worst-placed camera sees each point.
+
+    Used to keep an evaluation to the pixels every camera sees well (e.g. > 0.2, under 78 deg);
+    occlusion is not considered.
+
+    Parameters
+    ----------
+    points : (..., 3) float
+        Surface points (world, metres), e.g. the ground-truth depth back-projected.
+    normals : (..., 3) float
+        Their unit normals (world).
+    centers : (C, 3) float
+        Camera centres (world, metres).
+
+    Returns
+    -------
+    (...) float
+        In [-1, 1]; NaN where a point or normal is NaN; inf for no cameras.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    worst = np.full(points.shape[:-1], np.inf)
+    for c in np.asarray(centers, dtype=np.float64).reshape(-1, 3):
+        v = c - points
+        v /= np.linalg.norm(v, axis=-1, keepdims=True)
+        worst = np.minimum(worst, np.sum(v * normals, axis=-1))
+    return worst

@@ -183,7 +183,7 @@ def methods(family=None, rig=None):
 def get(name):
     """The method called ``name``; an unknown name lists the known ones."""
     _ensure_loaded()
-    if name not in _METHODS:
+    if not isinstance(name, str) or name not in _METHODS:
         raise RegistryError(f"unknown method {name!r}; known methods: "
                             f"{', '.join(sorted(_METHODS)) or 'none'}")
     return _METHODS[name]
@@ -197,7 +197,7 @@ def rigs():
 
 def rig(kind):
     _ensure_loaded()
-    if kind not in _RIGS:
+    if not isinstance(kind, str) or kind not in _RIGS:
         raise RegistryError(f"unknown rig {kind!r}; known rigs: {', '.join(sorted(_RIGS))}")
     return _RIGS[kind]
 

@@ -128,8 +128,17 @@ register_rig("structured_light", "one camera and a pinhole projector (a spot lig
     Param("projector_strength", float, 40.0, "spot light power (W)", min=0.0, max=1e7),
 ))
 
+# the laser frames are point-sampled (pixel_filter): a point light's direct light is then the
+# same at every sample, so one sample is exact and more only repeat it
+_LASER_SAMPLES = Param("samples", int, 1, "Cycles samples per pixel for the images (with "
+                       "pixel_filter 0.01 the laser frames are exact at 1; the room light's "
+                       "ambient is noisy but the same in every frame)", min=1, max=4096)
+_LASER_COMMON = tuple(_LASER_SAMPLES if p.name == "samples" else p for p in COMMON)
+
 register_rig("laser_sheet", "one camera and a laser sheet (a point light emitting a thin plane) "
-             "swept across the object, with desk and back-wall reference planes", COMMON + (
+             "swept across the object, with desk and back-wall reference planes, and a flood "
+             "frame (the laser without its sheet optics: the albedo under the stripe)",
+             _LASER_COMMON + (
     Param("steps", int, 40, "sweep positions (one frame each)", min=1, max=5000),
     Param("sweep", str, "rotate", "rotate the sheet about the laser's vertical axis, or "
           "translate it along its normal", choices=("rotate", "translate")),
@@ -139,6 +148,10 @@ register_rig("laser_sheet", "one camera and a laser sheet (a point light emittin
           "object, in camera pixels", min=0.05, max=20.0),
     Param("laser_angle_deg", float, 30.0, "angle between camera and laser seen from the object",
           min=2.0, max=80.0),
+    Param("pixel_filter", float, 0.01, "Cycles pixel filter width for the laser frames "
+          "(pixels): 0.01 samples each pixel at its centre, noise-free at 1 sample; Blender's "
+          "default 1.5 (Blackman-Harris) integrates over the pixel but needs 16 or more samples "
+          "and then locates the stripe about 1.5x worse", min=0.01, max=10.0),
     Param("laser_strength", float, 1000.0, "laser (point light) power (W; only the sheet "
           "is lit)", min=0.0, max=1e9),
     Param("reference_planes", bool, True, "add a desk under and a wall behind the object (the "

@@ -350,6 +350,21 @@ def target_points(target, max_points=5000):
     return co @ M[:3, :3].T + M[:3, 3]
 
 
+def framing_sphere(target, margin, purpose):
+    """Centre (3,) of ``target``'s world bounding box and the radius (metres) about it of its
+    vertices scaled by ``margin``: the sphere a rig that circles the object must keep in view.
+
+    ``purpose`` ends the message of the :class:`InputError` raised for a target without extent
+    ("object 'X' has no extent to <purpose>")."""
+    lo, hi = target_bounds(target)
+    centre = (lo + hi) / 2.0
+    pts = (target_points(target) - centre) * margin
+    radius = float(np.linalg.norm(pts, axis=1).max())
+    if radius <= 0:
+        raise InputError(f"object {target.name!r} has no extent to {purpose}")
+    return centre, radius
+
+
 def _link_child(root, obj, name, index, local_matrix):
     coll = root.users_collection[0]
     coll.objects.link(obj)

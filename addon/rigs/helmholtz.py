@@ -33,6 +33,7 @@ from . import (DERIVED_PROP, INDEX_PROP, NAME_PROP, SENSOR_MM, fit_distance, loo
 from ...core.photometric.helmholtz import pair_layout
 from ..convert import fov_half_angles
 from ..materials import apply_material_override
+from ..scene import uniform_world
 
 #: Height of the reference viewpoint above the target centre, as an angle (degrees).
 ELEVATION_DEG = 30.0
@@ -103,14 +104,7 @@ def frames(root):
 def _black_world():
     world = bpy.data.worlds.get(BLACK_WORLD)
     if world is None:
-        world = bpy.data.worlds.new(BLACK_WORLD)
-        if world.node_tree is None:  # Blender < 5 starts without nodes
-            world.use_nodes = True
-        bg = world.node_tree.nodes.get("Background")
-        if bg is not None:
-            bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
-            bg.inputs["Strength"].default_value = 0.0
-        world.color = (0.0, 0.0, 0.0)
+        world = uniform_world(BLACK_WORLD, 0.0, 0.0)
     return world
 
 

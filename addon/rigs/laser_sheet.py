@@ -8,9 +8,22 @@ along its normal (``translate``) over ``sweep_fraction`` of the object's width. 
 the object and a wall behind it are the reference planes of the calibrate mode; the framing
 is widened (x 1.5) so that the top of the image sees the wall and the bottom the desk.
 Frame keys: ``step``, ``plane`` (world [a, b, c, d], unit normal) and ``laser_origin``.
-With ``positions`` > 1 the sweep is repeated at each turntable position (the object turned
-about the vertical axis through its centre, the desk and wall staying), with the keys
-``position``, ``turntable_deg`` and ``object_transform`` (4x4, rest pose to this pose).
+After the sweep, one flood frame (``pattern = flood``, ``laser_origin``): the same point light
+with its sheet opened to the whole half-space in front of it (the laser without its line
+optics), i.e. albedo times the laser's shading at every pixel, which the method divides the
+stripe by so that surface texture does not pull the stripe centres.
+With ``positions`` > 1 the sweep and its flood frame are repeated at each turntable position
+(the object turned about the vertical axis through its centre, the desk and wall staying),
+with the keys ``position``, ``turntable_deg`` and ``object_transform`` (4x4, rest pose to this
+pose).
+
+The frames are point-sampled (``pixel_filter`` 0.01 px by default, like the ground truth):
+the only light that changes between frames is a radius-0 point light, whose direct light is
+then the same at every sample, so ``samples = 1`` renders the stripe exactly (the room
+light's ambient stays noisy, but with Cycles' fixed seed it is the same noise in every frame
+and the method subtracts it). Blender's default 1.5 px Blackman-Harris filter at 16 samples
+gives each pixel a fixed pattern of sub-pixel sample positions, which moves the stripe centres
+by about 0.1 px (0.13 % of the diagonal against 0.08 % at 160x120, 40 steps).
 """
 
 import math
@@ -18,11 +31,13 @@ import math
 import numpy as np
 from mathutils import Matrix
 
+from ...core.errors import InputError
 from . import (DERIVED_PROP, look_matrix, new_camera, new_light, rig_cameras, rig_lights,
                rig_target)
 from . import _active
 
 FRAME_WIDEN = 1.5
+FLOOD_NODE = "scanlab_flood"  # the Maximum node that opens the sheet for the flood frame
 
 
 def build(root, target, settings):
@@ -38,12 +53,30 @@ def build(root, target, settings):
                       settings["laser_strength"])
     sigma_tan = settings["sheet_width_px"] / _active.focal_px(settings)
     _active.sheet_light(laser, sigma_tan)
+    _add_flood_switch(laser)
     _active.sheet_helper(root, laser, 1.5 * radius, 1.2 * d)
     derived = {"distance": d, "radius": radius, "sheet_sigma_rad": sigma_tan}
     if settings["reference_planes"]:
         planes = _active.add_desk_and_wall(root, centre, lo, hi, radius)
         derived["reference_planes"] = _active.reference_planes_json(planes)
     root[DERIVED_PROP] = derived
+
+
+def _add_flood_switch(laser):
+    """Put ``max(sheet, flood)`` in front of the emission strength: ``flood`` (input 1 of the
+    node, 0 for the sweep) set to 1 lights the whole half-space the sheet lights."""
+    nt = laser.data.node_tree
+    emit = next(n for n in nt.nodes if n.type == "EMISSION")
+    link = emit.inputs["Strength"].links[0]
+    node = nt.nodes.new("ShaderNodeMath")
+    node.operation = "MAXIMUM"
+    node.name = FLOOD_NODE
+    node.inputs[1].default_value = 0.0
+    # the sheet's Gaussian times "in front" (z < 0): open the Gaussian, keep the front
+    gauss_times_front = link.from_node
+    gauss = gauss_times_front.inputs[0].links[0].from_socket
+    nt.links.new(gauss, node.inputs[0])
+    nt.links.new(node.outputs[0], gauss_times_front.inputs[0])
 
 
 def _step_matrices(root):
@@ -63,9 +96,16 @@ def _step_matrices(root):
     return out
 
 
-def _apply(laser, matrix):
+def _apply(laser, matrix, flood=False):
     def apply(scene, state):
         state.set(laser, "matrix_basis", matrix)
+        node = laser.data.node_tree.nodes.get(FLOOD_NODE)
+        if node is None:
+            if flood:
+                raise InputError(f"the laser {laser.name!r} has no flood switch; rebuild the "
+                                 "rig (scanlab.add_rig)")
+            return
+        state.set(node.inputs[1], "default_value", 1.0 if flood else 0.0)
     return apply
 
 
@@ -93,19 +133,30 @@ def frames(root):
         T = turntable(root, p)
         keys_p = {} if n_pos == 1 else {
             "position": p, "turntable_deg": 360.0 * p / n_pos, "object_transform": T.tolist()}
+        obj_m = None if n_pos == 1 else Matrix((T @ rest).tolist())
+        prefix = "" if n_pos == 1 else f"p{p:02d}_"
         for i, m in enumerate(_step_matrices(root)):
             W = R0 @ np.array(m, dtype=np.float64)
             o = W[:3, 3]
             nrm = W[:3, 0] / np.linalg.norm(W[:3, 0])
             plane = [*nrm.tolist(), float(-nrm @ o)]
-            out.append({"camera": cam, "lights": [laser],
-                        "object_matrix": None if n_pos == 1 else Matrix((T @ rest).tolist()),
+            out.append({"camera": cam, "lights": [laser], "object_matrix": obj_m,
                         "keys": dict(keys_p, step=i, plane=plane, laser_origin=o.tolist()),
-                        "name": f"step_{i:04d}" if n_pos == 1 else f"p{p:02d}_step_{i:04d}",
-                        "apply": _apply(laser, m)})
+                        "name": f"{prefix}step_{i:04d}", "apply": _apply(laser, m)})
+        # the flood from the laser's rest pose (the sweep's middle)
+        o = (R0 @ np.array(laser.matrix_basis, dtype=np.float64))[:3, 3]
+        out.append({"camera": cam, "lights": [laser], "object_matrix": obj_m,
+                    "keys": dict(keys_p, pattern="flood", laser_origin=o.tolist()),
+                    "name": f"{prefix}flood", "apply": _apply(laser, laser.matrix_basis.copy(),
+                                                              flood=True)})
     return out
 
 
 def prepare(root, scene, state, settings):
     _active.dim_world(scene, state)
     _active.direct_only(scene, state)
+    state.set(scene.cycles, "filter_width", float(settings["pixel_filter"]))
+    # two lights (the laser, the dim world): the light tree only costs time (15 % of a 1-sample
+    # frame); the laser's direct light is exact either way
+    if hasattr(scene.cycles, "use_light_tree"):
+        state.set(scene.cycles, "use_light_tree", False)

@@ -18,9 +18,8 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, add_key_light, SENSOR_MM, look_matrix, new_camera, rig_cameras, \
-    target_bounds, target_points
-from ...core.errors import InputError
+from . import DERIVED_PROP, add_key_light, SENSOR_MM, framing_sphere, look_matrix, new_camera, \
+    rig_cameras
 from ..convert import fov_half_angles
 
 NAME_FORMAT = "frame_{:04d}"
@@ -51,12 +50,7 @@ def _path(n, settings, radius_fit, seed=0):
 
 def build(root, target, settings):
     """One camera (moved per frame) and a key light fixed relative to the object."""
-    lo, hi = target_bounds(target)
-    centre = (lo + hi) / 2.0
-    pts = (target_points(target) - centre) * settings["margin"]
-    radius = float(np.linalg.norm(pts, axis=1).max())
-    if radius <= 0:
-        raise InputError(f"object {target.name!r} has no extent to orbit around")
+    centre, radius = framing_sphere(target, settings["margin"], "orbit around")
     hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM, settings["resolution_x"],
                              settings["resolution_y"])
     half = min(hx, hy)

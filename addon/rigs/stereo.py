@@ -54,33 +54,44 @@ def _fits(corners, poses, tx, ty):
     return True
 
 
-def layout(corners, settings):
-    """(distance, baseline) at which the points ``corners`` (N, 3), relative to the object's
-    centre and scaled by the margin, appear inside both images (bisection on the distance)."""
+def framing_distance(points, poses_at, settings, failure):
+    """Smallest camera distance (metres) at which ``points`` (N, 3), relative to the object's
+    centre, lie inside every image of the cameras ``poses_at(distance)`` (camera-to-rig
+    matrices): the distance is doubled from a thousandth of the points' radius until they fit,
+    then bisected 60 times. ``failure`` is the message of the :class:`InputError` raised when
+    no distance up to 2**60 radii fits (what the user can change)."""
     hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM,
                              settings["resolution_x"], settings["resolution_y"])
     tx, ty = math.tan(hx), math.tan(hy)
+    radius = float(np.linalg.norm(points, axis=1).max())
+    lo, hi = 1e-3 * radius, radius
+    for _ in range(60):
+        if _fits(points, poses_at(hi), tx, ty):
+            break
+        lo, hi = hi, hi * 2.0
+    else:
+        raise InputError(failure)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _fits(points, poses_at(mid), tx, ty):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def layout(corners, settings):
+    """(distance, baseline) at which the points ``corners`` (N, 3), relative to the object's
+    centre and scaled by the margin, appear inside both images (bisection on the distance)."""
     toe = math.radians(settings["toe_in_deg"])
-    radius = float(np.linalg.norm(corners, axis=1).max())
 
     def baseline(d):
         return settings["baseline"] or d / 8.0
 
-    lo, hi = 1e-3 * radius, radius
-    for _ in range(60):
-        if _fits(corners, _poses(hi, baseline(hi), toe, settings), tx, ty):
-            break
-        lo, hi = hi, hi * 2.0
-    else:
-        raise InputError("the object cannot be framed by the stereo pair: reduce the baseline "
+    d = framing_distance(corners, lambda d: _poses(d, baseline(d), toe, settings), settings,
+                         "the object cannot be framed by the stereo pair: reduce the baseline "
                          "or toe-in, or use a shorter focal length")
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if _fits(corners, _poses(mid, baseline(mid), toe, settings), tx, ty):
-            hi = mid
-        else:
-            lo = mid
-    return hi, baseline(hi)
+    return d, baseline(d)
 
 
 def build(root, target, settings):

@@ -14,11 +14,9 @@ import math
 import numpy as np
 from mathutils import Matrix
 
-from . import DERIVED_PROP, SENSOR_MM, add_key_light, look_matrix, new_camera, rig_cameras, \
-    target_bounds, target_points
-from ...core.errors import InputError
-from ..convert import fov_half_angles
-from .stereo import ELEVATION_DEG, _fits
+from . import DERIVED_PROP, add_key_light, look_matrix, new_camera, rig_cameras, target_bounds, \
+    target_points
+from .stereo import ELEVATION_DEG, framing_distance
 
 NAME_FORMAT = "cam_{:02d}"
 
@@ -35,27 +33,13 @@ def _poses(d, b, n):
 def layout(points, settings):
     """(distance, baseline) at which ``points`` (N, 3) relative to the object centre (scaled
     by the margin) lie inside every image (bisection on the distance)."""
-    hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM, settings["resolution_x"],
-                             settings["resolution_y"])
-    tx, ty = math.tan(hx), math.tan(hy)
-    n = settings["cameras"]
-    radius = float(np.linalg.norm(points, axis=1).max())
+    def baseline(d):
+        return settings["baseline"] or d / 16.0
 
-    def fits(d):
-        return _fits(points, _poses(d, settings["baseline"] or d / 16.0, n), tx, ty)
-
-    lo, hi = 1e-3 * radius, radius
-    for _ in range(60):
-        if fits(hi):
-            break
-        lo, hi = hi, hi * 2.0
-    else:
-        raise InputError("the object cannot be framed by the stereo array: reduce the "
-                         "baseline or the number of cameras, or use a shorter focal length")
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
-    return hi, settings["baseline"] or hi / 16.0
+    d = framing_distance(points, lambda d: _poses(d, baseline(d), settings["cameras"]),
+                         settings, "the object cannot be framed by the stereo array: reduce "
+                         "the baseline or the number of cameras, or use a shorter focal length")
+    return d, baseline(d)
 
 
 def build(root, target, settings):

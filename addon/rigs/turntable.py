@@ -17,7 +17,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import DERIVED_PROP, add_key_light, GT_PROP, SENSOR_MM, look_matrix, new_camera, \
-    new_light, rig_cameras, target_bounds, target_points
+    framing_sphere, new_light, rig_cameras
 from ...core.errors import InputError
 from ...core.multiview.layout import turntable_eyes
 from ..convert import fov_half_angles
@@ -26,12 +26,7 @@ NAME_FORMAT = "view_{:03d}"
 
 
 def _fit(target, settings):
-    lo, hi = target_bounds(target)
-    centre = (lo + hi) / 2.0
-    pts = (target_points(target) - centre) * settings["margin"]
-    radius = float(np.linalg.norm(pts, axis=1).max())
-    if radius <= 0:
-        raise InputError(f"object {target.name!r} has no extent to turn")
+    centre, radius = framing_sphere(target, settings["margin"], "turn")
     hx, hy = fov_half_angles(settings["focal_mm"], SENSOR_MM, settings["resolution_x"],
                              settings["resolution_y"])
     distance = settings["distance"] or radius / math.sin(min(hx, hy))

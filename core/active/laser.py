@@ -2,18 +2,23 @@
 
 A capture of rig ``laser_sheet`` has one camera and one frame per sweep step; each frame
 carries ``plane`` (4,) (the sheet's world plane, ``a x + b y + c z + d = 0``, unit normal) and
-``laser_origin`` (3,). Known reference planes (desk, back wall) are in
-``rig_params.reference_planes``.
+``laser_origin`` (3,). A frame with ``pattern = flood`` (one per turntable position) is the
+laser's source without its sheet optics: albedo times the laser's shading at every pixel.
+Known reference planes (desk, back wall) are in ``rig_params.reference_planes``.
 
 Per frame, the ambient image (the per-pixel minimum over the sweep: the sheet passes each
-pixel briefly) is subtracted; along each image row (or column) every run of pixels above the
-threshold gives one stripe centre, by centre of mass or by a three-point Gaussian fit (the
-vertex of the parabola through the logarithms). Each centre's camera ray meets the sheet plane
-in the point. With ``plane_source = calibrate`` the sheet plane of each frame is estimated
-instead from the stripe's points on the reference planes: the top and bottom bands of the
-image must see only reference planes (the rig frames the back wall and the desk there), each
-band centre's ray meets its plane, and a plane is fitted (with outlier rejection) through
-the points of at least two planes.
+pixel briefly) is subtracted. Along each image row (or column) every run of pixels above the
+threshold is one stripe; its centre is located on the residual divided by the albedo image
+(the flood frame's residual, or the sweep's per-pixel sum), since surface texture under a
+sheet two or three pixels wide otherwise pulls the centre by a few tenths of a pixel: by a
+three-point Gaussian fit (the vertex of the parabola through the logarithms, exact for a
+Gaussian sheet; a stripe without a lit pixel on each side of its peak is dropped) or by
+centre of mass. Each centre's camera ray meets the sheet plane in the point. With
+``plane_source = calibrate`` the sheet plane of each frame is estimated instead from the
+stripe's points on the reference planes: the top and bottom bands of the image must see only
+reference planes (the rig frames the back wall and the desk there), each band centre's ray
+meets its plane, and a plane is fitted (with outlier rejection) through the points of at
+least two planes.
 """
 
 import numpy as np
@@ -28,19 +33,27 @@ from .geometry import as_plane, fit_plane, ray_plane, reference_planes
 from .merge import merge_sweeps
 
 PARAMS = (
-    Param("estimator", str, "centroid", "stripe centre: centre of mass of the run (centroid) "
-          "or a three-point Gaussian fit around its peak (gaussian)",
-          choices=("centroid", "gaussian")),
+    Param("estimator", str, "gaussian", "stripe centre: a three-point Gaussian fit around its "
+          "peak (gaussian; a stripe without a lit pixel on each side of the peak is dropped) or "
+          "the centre of mass of the run and one pixel either side (centroid)",
+          choices=("gaussian", "centroid")),
     Param("threshold", float, 0.15, "a pixel belongs to the stripe when it exceeds the ambient "
           "by this fraction of the frame's brightest stripe pixel", min=0.0, max=1.0),
     Param("min_peak", float, 0.01, "ignore stripes whose peak is less than this above the "
           "ambient (image units)", min=0.0),
     Param("max_width", int, 12, "drop runs wider than this (pixels): reflections, the sheet "
           "seen edge-on", min=1, max=1000),
-    Param("normalize", bool, False, "divide each frame's residual by the ambient image (an "
-          "albedo estimate) before finding the centres, so surface texture under the stripe "
-          "does not pull them; needs a well-lit ambient: under the rig's dim room light the "
-          "division inflates dark pixels and the threshold then drops most of the stripe"),
+    Param("albedo", str, "auto", "locate the centres on the residual divided by a per-pixel "
+          "albedo image, so surface texture under the stripe does not pull them: the capture's "
+          "flood frame (flood), the sweep's per-pixel sum (sweep: needs a sweep dense enough "
+          "that the sheet lights each pixel in several frames), the ambient image (ambient: "
+          "needs a well-lit room), or none; auto: flood when the capture has one, else none",
+          choices=("auto", "flood", "sweep", "ambient", "none")),
+    Param("width_tolerance", float, 1.4, "drop stripe centres whose width across the stripe "
+          "is more than this factor off the frame's median width: a grazing view, an occluding "
+          "edge or a fold of the surface under the stripe's two or three pixels bends its "
+          "profile, and its centre is then not where the sheet is (0 = keep all)",
+          min=0.0, max=100.0),
     Param("direction", str, "auto", "search the stripe along rows or columns (auto: across "
           "the sheet's image line)", choices=("auto", "rows", "columns")),
     Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "
@@ -70,7 +83,8 @@ PARAMS = (
 
 # --- stripe detection -------------------------------------------------------------------------
 @njit(cache=True, nogil=True, parallel=True)
-def _stripe_rows(img, thr, min_peak, max_width, gaussian, out_u, out_peak, out_count):
+def _stripe_rows(img, loc, thr, min_peak, max_width, gaussian, out_u, out_peak, out_sigma,
+                 out_count):
     H, W = img.shape
     K = out_u.shape[1]
     for y in prange(H):
@@ -86,43 +100,57 @@ def _stripe_rows(img, thr, min_peak, max_width, gaussian, out_u, out_peak, out_c
             x1 = x  # run [x0, x1)
             if x1 - x0 > max_width or n >= K:
                 continue
-            pk = x0
+            peak = img[y, x0]
             for i in range(x0, x1):
-                if img[y, i] > img[y, pk]:
-                    pk = i
-            peak = img[y, pk]
+                peak = max(peak, img[y, i])
             if peak < min_peak:
                 continue
+            # the residual says where a stripe is; the located profile (divided by the albedo)
+            # where its centre is: a dark neighbour just outside the run may be its true peak
+            lo, hi = max(0, x0 - 1), min(W, x1 + 1)
+            pk = lo
+            for i in range(lo, hi):
+                if loc[y, i] > loc[y, pk]:
+                    pk = i
             if gaussian:
                 if pk == 0 or pk == W - 1:
                     continue
-                a, b, c = img[y, pk - 1], peak, img[y, pk + 1]
-                if a <= 0 or c <= 0:
-                    # the neighbours are at the ambient level: centre of mass of the three
-                    s = max(a, 0.0) + b + max(c, 0.0)
-                    u = pk + (max(c, 0.0) - max(a, 0.0)) / s
-                else:
-                    la, lb, lc = np.log(a), np.log(b), np.log(c)
-                    den = la - 2.0 * lb + lc
-                    off = 0.5 * (la - lc) / den if den < 0 else 0.0
-                    u = pk + min(0.5, max(-0.5, off))
+                a, b, c = loc[y, pk - 1], loc[y, pk], loc[y, pk + 1]
+                # a stripe cut on one side (silhouette, shadow, the image edge) has no
+                # Gaussian to fit: drop it rather than guess
+                if not (a > 0.0 and c > 0.0):
+                    continue
+                la, lb, lc = np.log(a), np.log(b), np.log(c)
+                den = la - 2.0 * lb + lc
+                if not den < 0.0:
+                    continue
+                u = pk + min(0.5, max(-0.5, 0.5 * (la - lc) / den))
+                sigma = np.sqrt(-1.0 / den)
             else:
                 # centre of mass over the run and one pixel either side (the tails)
                 s = 0.0
                 m = 0.0
-                for i in range(max(0, x0 - 1), min(W, x1 + 1)):
-                    w = max(img[y, i], 0.0)
+                for i in range(lo, hi):
+                    w = max(loc[y, i], 0.0)
                     s += w
                     m += w * i
+                if not s > 0.0:
+                    continue
                 u = m / s
+                v2 = 0.0
+                for i in range(lo, hi):
+                    v2 += max(loc[y, i], 0.0) * (i - u) ** 2
+                sigma = np.sqrt(v2 / s)
             out_u[y, n] = u
             out_peak[y, n] = peak
+            out_sigma[y, n] = sigma
             n += 1
         out_count[y] = n
 
 
 def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
-                   estimator="centroid", along="rows", max_per_line=8):
+                   estimator="centroid", along="rows", max_per_line=8, albedo=None,
+                   return_width=False):
     """Sub-pixel centres of a bright stripe.
 
     Parameters
@@ -136,12 +164,19 @@ def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
     max_width : int
         Runs wider than this (pixels) are dropped.
     estimator : str
-        ``centroid`` or ``gaussian``.
+        ``centroid`` or ``gaussian`` (a run without a positive located value on each side of
+        its peak gives no centre).
     along : str
         ``rows``: one centre per run along each row (sub-pixel column); ``columns``: per column
         (sub-pixel row).
     max_per_line : int
         At most this many runs per row / column.
+    albedo : (H, W) float, optional
+        Per-pixel albedo times the light's shading (any scale): the runs are found on
+        ``residual``, their centres on ``residual / albedo`` (pixels where ``albedo`` is not
+        positive count as unlit).
+    return_width : bool
+        Also return each stripe's width.
 
     Returns
     -------
@@ -149,6 +184,9 @@ def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
         Pixel coordinates (u, v) of the centres.
     peak : (N,) float32
         Peak residual of each run.
+    width : (N,) float64
+        With ``return_width``: the stripe's standard deviation across it (pixels): of the
+        fitted Gaussian, or the located profile's second moment (centroid).
     """
     img = np.asarray(residual, np.float32)
     if img.ndim != 2:
@@ -157,20 +195,34 @@ def stripe_centres(residual, threshold=0.15, min_peak=0.01, max_width=12,
         raise InputError(f"estimator must be centroid or gaussian, got {estimator!r}")
     if along not in ("rows", "columns"):
         raise InputError(f"along must be rows or columns, got {along!r}")
+    img = np.where(np.isfinite(img), img, np.float32(0.0))  # NaN / inf pixels carry no stripe
+    if albedo is None:
+        loc = img
+    else:
+        alb = np.asarray(albedo, np.float32)
+        if alb.shape != img.shape:
+            raise InputError(f"the albedo image must have the stripe image's shape {img.shape}, "
+                             f"got {alb.shape}")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            loc = np.where(alb > 0, img / alb, np.float32(0.0)).astype(np.float32)
+        loc[~np.isfinite(loc)] = 0.0
     a = np.ascontiguousarray(img if along == "rows" else img.T)
-    if not np.all(np.isfinite(a)):  # NaN / inf pixels carry no stripe
-        a = np.where(np.isfinite(a), a, np.float32(0.0))
+    la = np.ascontiguousarray(loc if along == "rows" else loc.T)
     top = float(a.max()) if a.size else 0.0
     thr = np.float32(max(threshold * top, 1e-12))
     H = a.shape[0]
     us = np.full((H, max_per_line), np.nan, np.float64)
     pk = np.zeros((H, max_per_line), np.float32)
+    sig = np.full((H, max_per_line), np.nan, np.float64)
     cnt = np.zeros(H, np.int64)
-    _stripe_rows(a, thr, np.float32(min_peak), int(max_width), estimator == "gaussian", us, pk, cnt)
+    _stripe_rows(a, la, thr, np.float32(min_peak), int(max_width), estimator == "gaussian", us,
+                 pk, sig, cnt)
     rows, k = np.nonzero(np.arange(max_per_line)[None, :] < cnt[:, None])
     u = us[rows, k]
     uv = np.stack([u, rows.astype(np.float64)], axis=1) if along == "rows" else \
         np.stack([rows.astype(np.float64), u], axis=1)
+    if return_width:
+        return uv, pk[rows, k], sig[rows, k]
     return uv, pk[rows, k]
 
 
@@ -240,11 +292,38 @@ def frame_pose(frame):
     return T
 
 
-def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progress, done, total):
+def _albedo_image(capture, stack, ambient, flood, mode):
+    """(H, W) float32 albedo image of one sweep (albedo times the laser's shading, any scale)
+    and the mode used, or (None, "none").
+
+    ``stack`` (N, H, W) are the sweep's luminance frames, ``flood`` the index of its flood
+    frame or None.
+    """
+    if mode == "auto":
+        # the sweep's sum is not the default: where the sheet steps by more than its width
+        # between frames, the sum depends on where between two steps a pixel lies (12 % at the
+        # rig's 40 steps), and on an untextured surface that only adds error
+        mode = "flood" if flood is not None else "none"
+    if mode == "none":
+        return None, mode
+    if mode == "flood":
+        if flood is None:
+            raise CaptureError("albedo=flood needs a frame with pattern 'flood' (the laser_sheet "
+                               "rig renders one per position); use albedo=auto or sweep")
+        return capture.image(flood, gray=True).astype(np.float32) - ambient, mode
+    if mode == "sweep":
+        return (stack - ambient).sum(axis=0), mode
+    return ambient, mode  # ambient: the room light's image
+
+
+def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progress, done, total,
+                  flood=None):
     """Stripe points (world, the frames' object pose), colours, frame ids of one sweep."""
     stack = np.stack([capture.image(i, gray=True) for i in idx]).astype(np.float32)
     ambient = stack.min(axis=0)
-    colour_img = capture.image(idx[0])
+    albedo, albedo_mode = _albedo_image(capture, stack, ambient, flood, params["albedo"])
+    # the flood frame shows the surface colour under the laser, without the stripe
+    colour_img = capture.image(flood if flood is not None else idx[0])
     all_pts, all_cols, all_frame = [], [], []
     calibrated, skipped = [], 0
     for n, i in enumerate(idx):
@@ -254,12 +333,14 @@ def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progre
         along = params["direction"]
         if along == "auto":
             along = scan_direction(cam, rig_plane) if rig_plane is not None else "rows"
-        resid = stack[n] - ambient
-        if params.get("normalize", False):
-            resid = resid / np.maximum(ambient, 1e-3 * float(ambient.max()) + 1e-12)
-            resid *= float(np.median(ambient))
-        uv, _ = stripe_centres(resid, params["threshold"], params["min_peak"],
-                               params["max_width"], params["estimator"], along)
+        uv, _, width = stripe_centres(stack[n] - ambient, params["threshold"],
+                                      params["min_peak"], params["max_width"],
+                                      params["estimator"], along, albedo=albedo,
+                                      return_width=True)
+        tol = params["width_tolerance"]
+        if tol > 0 and len(uv):
+            ratio = width / np.median(width)
+            uv = uv[(ratio <= max(tol, 1.0)) & (ratio >= 1.0 / max(tol, 1.0))]
         report(progress, (done + n + 1) / total, f"stripe {done + n + 1}/{total}")
         if len(uv) == 0:
             continue
@@ -287,11 +368,12 @@ def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progre
         all_frame.append(np.full(int(keep.sum()), i, np.float32))
     if not all_pts:
         return np.zeros((0, 3)), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), \
-            calibrated, skipped
+            calibrated, skipped, albedo_mode
     cols = np.concatenate(all_cols).astype(np.float32)
     if cols.ndim == 1:
         cols = np.repeat(cols[:, None], 3, axis=1)
-    return np.concatenate(all_pts), cols, np.concatenate(all_frame), calibrated, skipped
+    return np.concatenate(all_pts), cols, np.concatenate(all_frame), calibrated, skipped, \
+        albedo_mode
 
 
 def run_laser(capture, params, progress=None, cancelled=None):
@@ -303,7 +385,10 @@ def run_laser(capture, params, progress=None, cancelled=None):
     """
     cam = capture.camera()
     idx = frame_indices(capture, cam.name)
-    idx = [i for i in idx if "plane" in capture.frames[i] or params["plane_source"] == "calibrate"]
+    floods = {int(capture.frames[i].get("position", 0)): i for i in idx
+              if capture.frames[i].get("pattern") == "flood"}
+    idx = [i for i in idx if capture.frames[i].get("pattern") != "flood" and
+           ("plane" in capture.frames[i] or params["plane_source"] == "calibrate")]
     if not idx:
         raise CaptureError("no frame carries a sheet 'plane'; capture with the laser_sheet rig "
                            "or use plane_source=calibrate")
@@ -314,13 +399,15 @@ def run_laser(capture, params, progress=None, cancelled=None):
     diag = capture.diagonal or 1.0
     gt_mask = object_mask(capture, cam, params.get("use_mask", True))
     clouds, colours, frames, viewpoints = [], [], [], []
-    calibrated, skipped, done = [], 0, 0
-    for group in groups:
+    calibrated, skipped, done, albedo_modes = [], 0, 0, []
+    for p, group in zip(positions, groups):
         T = frame_pose(capture.frames[group[0]])
         # the ground-truth mask shows the object in its rest pose only
         mask = gt_mask if np.allclose(T, np.eye(4)) else None
-        pts, cols, frame, cal, sk = _sweep_points(capture, cam, group, params, mask, refs, diag,
-                                                  cancelled, progress, done, len(idx))
+        pts, cols, frame, cal, sk, mode = _sweep_points(
+            capture, cam, group, params, mask, refs, diag, cancelled, progress, done, len(idx),
+            flood=floods.get(p))
+        albedo_modes.append(mode)
         done += len(group)
         calibrated += cal
         skipped += sk
@@ -353,5 +440,6 @@ def run_laser(capture, params, progress=None, cancelled=None):
     cloud = PointCloud(merged["points"], cols, merged["normals"], attrs)
     cloud.extras = {"camera": cam, "calibrated_planes": calibrated, "frames_skipped": skipped,
                     "positions": len(clouds), "merge_dropped": merged["dropped"],
-                    "merge_transforms": merged["transforms"], "method": "laser"}
+                    "merge_transforms": merged["transforms"], "method": "laser",
+                    "albedo": albedo_modes}
     return cloud

@@ -13,7 +13,7 @@ unwrapped with the Gray-code column, then the same ray-plane triangulation.
 
 import numpy as np
 
-from ..errors import CaptureError
+from ..errors import CaptureError, InputError
 from ..progress import check_cancelled, report
 from ..registry import Param
 from ..stereo.triangulate import triangulate_midpoint
@@ -68,6 +68,9 @@ def decode(capture, params, progress=None, cancelled=None):
     """
     cam = capture.camera()
     proj = projector_camera(capture)
+    if not np.linalg.norm(proj.center - cam.center) > 1e-6 * (capture.diagonal or 1.0):
+        raise InputError("the projector and the camera share a centre (zero baseline), so "
+                         "no depth can be triangulated; place the projector beside the camera")
     white = gray_stack(capture, frame_indices(capture, cam.name, pattern="white"))[0]
     black = gray_stack(capture, frame_indices(capture, cam.name, pattern="black"))[0]
     out = {"camera": cam, "projector": proj, "white": white, "black": black}

@@ -1,7 +1,9 @@
 """Atomic writes and path checks: nothing half-written, nothing outside its folder."""
 
 import os
+import re
 import shutil
+import socket
 import tempfile
 from contextlib import contextmanager
 
@@ -37,9 +39,16 @@ def atomic_folder(final, overwrite=False, what="folder"):
                            "--force (overwrite=True) to replace it")
     parent = os.path.dirname(final)
     os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(final)}.partial-")
+    _remove_stale_partials(parent, os.path.basename(final))
+    tmp = tempfile.mkdtemp(dir=parent,
+                           prefix=f".{os.path.basename(final)}.partial-{_owner_tag()}-")
     try:
         yield tmp
+        if os.path.exists(final) and not overwrite:
+            # another run (a second `scanlab scan --out` on the same folder) finished first
+            raise ScanLabError(f"{what} {final} was created by another run while this one "
+                               "worked; choose another folder or pass --force "
+                               "(overwrite=True) to replace it")
         if os.path.exists(final):
             old = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(final)}.old-")
             os.rmdir(old)
@@ -51,6 +60,43 @@ def atomic_folder(final, overwrite=False, what="folder"):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _host():
+    return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname())[:40] or "host"
+
+
+def _owner_tag():
+    """``host-pid`` of this process, in the names of its temporary folders."""
+    return f"{_host()}-{os.getpid()}"
+
+
+def _alive(pid):
+    if os.name == "nt":  # os.kill(pid, 0) would terminate the process there
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process, or unknown: leave its folder alone
+        return True
+    return True
+
+
+def _remove_stale_partials(parent, base):
+    """Remove the temporary folders of ``parent/base`` that a process of this machine left
+    when it was killed or crashed (SIGKILL, a crash inside Blender): nothing cleaned them up,
+    and that process no longer runs. Folders of live processes and of other machines (a
+    shared batch folder) stay."""
+    prefix = f".{base}.partial-{_host()}-"
+    try:
+        names = os.listdir(parent)
+    except OSError:
+        return
+    for name in names:
+        pid = name[len(prefix):].split("-", 1)[0] if name.startswith(prefix) else ""
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
 
 
 def safe_join(root, relative, what="path"):

@@ -101,31 +101,94 @@ def _export_colmap(cap, folder):
         atomic_write_bytes(os.path.join(folder, name), ("\n".join(lines) + "\n").encode())
 
 
+def read_text_lines(path, what):
+    """The lines of a small text file (COLMAP model, calibration), read safely.
+
+    Raises :class:`FileFormatError` naming the file when it is missing, not UTF-8, or larger
+    than 256 MB.
+    """
+    try:
+        if os.path.getsize(path) > 256 * 1024 ** 2:
+            raise FileFormatError(f"{path}: {what} is larger than 256 MB")
+        with open(path, encoding="utf-8") as f:
+            return f.read().splitlines()
+    except OSError as err:
+        raise FileFormatError(f"cannot read {what} {path}: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{path}: {what} is not UTF-8 text") from None
+
+
+def _colmap_numbers(words, kind, path, lineno, field):
+    try:
+        v = np.array([kind(x) for x in words], dtype=np.float64)
+    except ValueError:
+        raise FileFormatError(f"{path} line {lineno}: {field} must be numbers, got "
+                              f"{' '.join(words)!r}") from None
+    if not np.all(np.isfinite(v)):
+        raise FileFormatError(f"{path} line {lineno}: {field} contains NaN or inf")
+    return v
+
+
 def read_colmap_cameras(folder):
-    """Cameras of a COLMAP text model (PINHOLE / SIMPLE_PINHOLE) as core Cameras, by NAME."""
+    """Cameras of a COLMAP text model (PINHOLE / SIMPLE_PINHOLE) as core Cameras, by NAME.
+
+    Parameters
+    ----------
+    folder : str
+        Holds ``cameras.txt`` and ``images.txt``.
+
+    Returns
+    -------
+    list of core.camera.Camera
+        One per image of ``images.txt``, in file order (pixel centres in ScanLab's convention).
+
+    Raises
+    ------
+    FileFormatError
+        A missing or malformed file; the message names the file, the line and the field.
+    """
     intr = {}
-    for ln in open(os.path.join(folder, "cameras.txt"), encoding="utf-8"):
+    path = os.path.join(folder, "cameras.txt")
+    for lineno, ln in enumerate(read_text_lines(path, "COLMAP cameras"), start=1):
         w = ln.split()
         if not w or w[0].startswith("#"):
             continue
-        if w[1] == "PINHOLE":
-            fx, fy, cx, cy = map(float, w[4:8])
-        elif w[1] == "SIMPLE_PINHOLE":
-            fx, cx, cy = map(float, w[4:7])
+        if len(w) < 4:
+            raise FileFormatError(f"{path} line {lineno}: expected CAMERA_ID MODEL WIDTH HEIGHT "
+                                  "PARAMS...")
+        if w[1] == "PINHOLE" and len(w) >= 8:
+            fx, fy, cx, cy = _colmap_numbers(w[4:8], float, path, lineno, "fx fy cx cy")
+        elif w[1] == "SIMPLE_PINHOLE" and len(w) >= 7:
+            fx, cx, cy = _colmap_numbers(w[4:7], float, path, lineno, "f cx cy")
             fy = fx
+        elif w[1] in ("PINHOLE", "SIMPLE_PINHOLE"):
+            raise FileFormatError(f"{path} line {lineno}: {w[1]} camera lacks its parameters")
         else:
-            raise FileFormatError(f"COLMAP camera model {w[1]} is not supported (PINHOLE only)")
-        intr[w[0]] = (int(w[2]), int(w[3]), np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]]))
+            raise FileFormatError(f"{path} line {lineno}: COLMAP camera model {w[1]} is not "
+                                  "supported (PINHOLE or SIMPLE_PINHOLE only)")
+        size = _colmap_numbers(w[2:4], int, path, lineno, "WIDTH HEIGHT")
+        intr[w[0]] = (int(size[0]), int(size[1]),
+                      np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]]))
     out = []
-    lines = [ln for ln in open(os.path.join(folder, "images.txt"), encoding="utf-8")
+    path = os.path.join(folder, "images.txt")
+    lines = [(i, ln) for i, ln in enumerate(read_text_lines(path, "COLMAP images"), start=1)
              if not ln.startswith("#")]
-    for ln in lines[::2]:
+    for lineno, ln in lines[::2]:  # every image has a pose line and a points line
         w = ln.split()
         if len(w) < 10:
             continue
+        if w[8] not in intr:
+            raise FileFormatError(f"{path} line {lineno}: CAMERA_ID {w[8]} is not in "
+                                  "cameras.txt")
         width, height, K = intr[w[8]]
-        out.append(Camera(w[9], width, height, K, quaternion_to_rotation(list(map(float, w[1:5]))),
-                          np.array(list(map(float, w[5:8])))))
+        q = _colmap_numbers(w[1:5], float, path, lineno, "QW QX QY QZ")
+        t = _colmap_numbers(w[5:8], float, path, lineno, "TX TY TZ")
+        if not np.linalg.norm(q) > 0:
+            raise FileFormatError(f"{path} line {lineno}: the quaternion is zero")
+        try:
+            out.append(Camera(w[9], width, height, K, quaternion_to_rotation(q), t))
+        except InputError as err:
+            raise FileFormatError(f"{path} line {lineno}: {err}") from None
     return out
 
 
@@ -199,9 +262,14 @@ def read_middlebury_calib(path):
         k, v = (s.strip() for s in ln.split("=", 1))
         if k in ("cam0", "cam1"):
             nums = re.findall(r"[-+0-9.eE]+", v)
-            if len(nums) != 9:
-                raise FileFormatError(f"{path}: {k} must be a 3x3 matrix [a b c; d e f; g h i]")
-            out["K0" if k == "cam0" else "K1"] = np.array(nums, dtype=np.float64).reshape(3, 3)
+            try:
+                K = np.array(nums, dtype=np.float64)
+            except ValueError:
+                K = np.zeros(0)
+            if K.size != 9 or not np.all(np.isfinite(K)):
+                raise FileFormatError(f"{path}: {k} must be a 3x3 matrix of numbers "
+                                      "[a b c; d e f; g h i]")
+            out["K0" if k == "cam0" else "K1"] = K.reshape(3, 3)
         else:
             try:
                 out[k] = float(v)
@@ -211,6 +279,10 @@ def read_middlebury_calib(path):
         if need not in out:
             raise FileFormatError(f"{path}: field {need[:-1] if need[0] == 'K' else need} "
                                   "is missing")
+    # the numeric fields the importer uses (vmin, vmax, isint may be anything)
+    for key in ("baseline", "doffs", "width", "height", "ndisp"):
+        if key in out and not (isinstance(out[key], float) and np.isfinite(out[key])):
+            raise FileFormatError(f"{path}: field {key} must be a number, got {out[key]!r}")
     if not out["baseline"] > 0:
         raise FileFormatError(f"{path}: baseline must be positive (millimetres)")
     return out
@@ -266,7 +338,8 @@ def _import_middlebury(folder, out, overwrite):
 def _import_calibrated(folder, out, overwrite):
     path = os.path.join(folder, "calibration.json")
     try:
-        doc = json.load(open(path, encoding="utf-8"))
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CaptureError(f"{path} is not valid JSON: {err}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), list) or not doc["cameras"]:
@@ -291,8 +364,20 @@ def _import_calibrated(folder, out, overwrite):
                     raise CaptureError(f"{where}.mask does not match the image's size")
                 wr.add_ground_truth(cam.name, mask=m > 0.5)
         if "bounds_min" in doc and "bounds_max" in doc:
-            wr.set_object(doc.get("object", "object"), doc["bounds_min"], doc["bounds_max"])
+            bounds = [_vector3(doc[k], f"{path}: {k}") for k in ("bounds_min", "bounds_max")]
+            name = doc.get("object", "object")
+            if not isinstance(name, str):
+                raise CaptureError(f"{path}: field 'object' must be the object's name (a string)")
+            wr.set_object(name, *bounds)
     return os.path.abspath(out)
+
+
+def _vector3(value, where):
+    if not (isinstance(value, list) and len(value) == 3 and
+            all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+                for x in value)):
+        raise CaptureError(f"{where} must be a list of 3 numbers (metres), got {value!r}")
+    return value
 
 
 _SEQUENCE_TYPES = (".png", ".jpg", ".jpeg")

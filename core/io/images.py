@@ -12,10 +12,12 @@ import numpy as np
 from ..errors import FileFormatError
 from .atomic import atomic_write_bytes
 
-os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
-
 _READABLE = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff", ".bmp")
 _MAX_PIXELS = 1 << 28
+
+os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+# OpenCV checks the size a header declares before it allocates (its default allows 2^30 pixels)
+os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(_MAX_PIXELS))
 
 
 def _cv2():
@@ -46,7 +48,12 @@ def read_image(path, gray=False):
         raise FileFormatError(f"image {path} does not exist")
     cv2 = _cv2()
     data = np.fromfile(path, dtype=np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    try:
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    except cv2.error:  # OpenCV refuses a header declaring more than _MAX_PIXELS pixels
+        raise FileFormatError(f"{path}: its header declares an image of more than "
+                              f"{_MAX_PIXELS} pixels, or is corrupt; ScanLab reads "
+                              f"images up to {_MAX_PIXELS} pixels") from None
     if img is None:
         raise FileFormatError(f"{path} is not a readable {ext[1:].upper()} image "
                               "(empty, truncated or corrupt)")

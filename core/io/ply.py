@@ -80,27 +80,44 @@ def _check_len(a, n, what):
         raise FileFormatError(f"{what} has {len(a)} rows for {n} points")
 
 
-def read_ply(path):
-    """Read a PLY file.
+def read_ply_header(path, raw=None):
+    """Parse and check a PLY header without reading the data.
+
+    Used before a PLY goes to Blender's own importer, which aborts the process on a header it
+    cannot parse (an element count beyond int32, for one).
+
+    Parameters
+    ----------
+    path : str or path
+    raw : bytes, optional
+        The file's bytes when already read (otherwise at most the first 1 MB is read).
 
     Returns
     -------
-    dict
-        ``points`` (N, 3) float64; optionally ``normals`` (N, 3), ``colors`` (N, 3) float in
-        [0, 1], ``faces`` (M, 3) int64 (polygons fan-triangulated), and any other vertex
-        properties by name.
+    fmt : str
+        ``"ascii"``, ``"binary_little_endian"`` or ``"binary_big_endian"``.
+    elements : list of (name, count, properties)
+        ``properties`` as (name, type) or (name, "list", count type, item type).
+    body : int
+        Offset of the first data byte.
+
+    Raises
+    ------
+    FileFormatError
+        Not a PLY, an unknown format or type, a count above 2^27, no vertex element.
     """
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as err:
-        raise FileFormatError(f"cannot read PLY {path}: {err.strerror}") from None
+    if raw is None:
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read(1 << 20)
+        except OSError as err:
+            raise FileFormatError(f"cannot read PLY {path}: {err.strerror}") from None
     end = raw.find(b"end_header")
     if not raw.startswith(b"ply") or end < 0:
         raise FileFormatError(f"{path} is not a PLY file (no 'ply' magic or no end_header)")
     nl = raw.find(b"\n", end)
-    body = raw[nl + 1:] if nl >= 0 else b""
+    body = nl + 1 if nl >= 0 else len(raw)
     try:
         lines = raw[:end].decode("ascii").splitlines()
     except UnicodeDecodeError:
@@ -139,6 +156,27 @@ def read_ply(path):
         raise FileFormatError(f"{path}: PLY format {fmt!r} is not ascii or binary")
     if not any(e[0] == "vertex" for e in elements):
         raise FileFormatError(f"{path}: PLY has no vertex element")
+    return fmt, elements, body
+
+
+def read_ply(path):
+    """Read a PLY file.
+
+    Returns
+    -------
+    dict
+        ``points`` (N, 3) float64; optionally ``normals`` (N, 3), ``colors`` (N, 3) float in
+        [0, 1], ``faces`` (M, 3) int64 (polygons fan-triangulated), and any other vertex
+        properties by name.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as err:
+        raise FileFormatError(f"cannot read PLY {path}: {err.strerror}") from None
+    fmt, elements, start = read_ply_header(path, raw)
+    body = raw[start:]
     try:
         data = _read_ascii(elements, body) if fmt == "ascii" else \
             _read_binary(elements, body, "<" if fmt == "binary_little_endian" else ">")

@@ -34,7 +34,7 @@ _GRID = (
     Param("mesh", bool, False, "also build a coloured marching-cubes mesh (extras['mesh'])"),
 )
 
-def _photo(threshold, min_views):
+def _photo(threshold, min_views, sub_points=0):
     return (
         Param("threshold", float, threshold, "photo-consistency: largest standard deviation "
               "over the cameras of a voxel's colour for it to stay, as a fraction of its mean "
@@ -56,6 +56,10 @@ def _photo(threshold, min_views):
         Param("max_shading_ratio", float, 3.0, "with shading_invariant: a voxel whose "
               "brightness differs between cameras by more than this factor is inconsistent "
               "anyway (so textures of one hue still carve; 0 = off)", min=0.0, max=100.0),
+        Param("sub_points", int, sub_points, "judge a voxel at sub_points^3 points spread "
+              "through it (bilinear samples, every camera at the same point) and keep the "
+              "most consistent; 0 = each camera's footprint pixels (best_match)",
+              min=0, max=5),
     )
 
 
@@ -78,14 +82,14 @@ register(Method(
     summary="Seitz-Dyer voxel colouring: one near-to-far sweep in layers of distance from the "
             "cameras' convex hull, occlusion bitmaps, colour-variance test; cameras must all "
             "lie on one side of the object (e.g. a ring above it)",
-    params=_GRID + _photo(0.15, 2),
+    params=_GRID + _photo(0.08, 2, 3),
     run=voxel_coloring))
 
 register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
             "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _photo(0.23, 3) + (
+    params=_GRID + _photo(0.08, 5, 3) + (
         Param("max_passes", int, 20, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "
@@ -96,6 +100,9 @@ register(Method(
               "of the carved model's outward normal at a voxel (grazing views see other "
               "surface points than the voxel stands for; 180 = every camera)",
               min=10.0, max=180.0),
+        Param("combined", bool, True, "after the six sweeps of each pass, judge every surface "
+              "voxel with all the cameras that see it (visibility from z-buffers of the "
+              "current shape), as Kutulakos and Seitz's combined check"),
     ),
     run=space_carving))
 

@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from ._project import cam_point, centre_span, face_width, get_bit, half_widths, set_bit, to_pixel
+from .visibility import bilinear
 
 #: Radius of the ball whose projected bounding box is marked, in voxel edge lengths
 #: (sqrt(3) / 2: the ball around the voxel cube, so a closed shell of kept voxels leaves no
@@ -25,8 +26,70 @@ DARK = 0.01
 
 
 @numba.njit(cache=True, nogil=True)
+def trimmed_variance(cols, n, trim):
+    """Mean colour and variance of ``cols[:n]`` (n, 3) after leaving out the ``int(trim * n)``
+    rows farthest from the mean, one at a time (at least 2 rows stay).
+
+    Returns
+    -------
+    var : float
+        Mean over the channels of the variance (radiance squared).
+    m0, m1, m2 : float
+        Mean colour of the rows kept.
+    """
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    q0 = 0.0
+    q1 = 0.0
+    q2 = 0.0
+    for k in range(n):
+        s0 += cols[k, 0]
+        s1 += cols[k, 1]
+        s2 += cols[k, 2]
+        q0 += cols[k, 0] * cols[k, 0]
+        q1 += cols[k, 1] * cols[k, 1]
+        q2 += cols[k, 2] * cols[k, 2]
+    m0 = s0 / n
+    m1 = s1 / n
+    m2 = s2 / n
+    nk = n
+    drop = int(trim * n)
+    if drop > 0 and n - drop >= 2:
+        keep = np.ones(n, np.uint8)
+        for _ in range(drop):
+            far = -1
+            fd = -1.0
+            for k in range(n):
+                if keep[k]:
+                    d0 = cols[k, 0] - m0
+                    d1 = cols[k, 1] - m1
+                    d2 = cols[k, 2] - m2
+                    d = d0 * d0 + d1 * d1 + d2 * d2
+                    if d > fd:
+                        fd = d
+                        far = k
+            keep[far] = 0
+            nk -= 1
+            s0 -= cols[far, 0]
+            s1 -= cols[far, 1]
+            s2 -= cols[far, 2]
+            q0 -= cols[far, 0] * cols[far, 0]
+            q1 -= cols[far, 1] * cols[far, 1]
+            q2 -= cols[far, 2] * cols[far, 2]
+            m0 = s0 / nk
+            m1 = s1 / nk
+            m2 = s2 / nk
+    var = (max(q0 / nk - m0 * m0, 0.0) + max(q1 / nk - m1 * m1, 0.0)
+           + max(q2 / nk - m2 * m2, 0.0)) / 3.0
+    return var, m0, m1, m2
+
+
+
+@numba.njit(cache=True, nogil=True)
 def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits, use_sil,
-                best, chroma, max_ratio, centers, nx, ny, nz, cos_min, relative, trim):
+                best, chroma, max_ratio, centers, nx, ny, nz, cos_min, relative, trim, sub=0,
+                accept=0.0):
     """Statistics of the unoccluded footprint pixels of the voxel centred at (X, Y, Z).
 
     Parameters
@@ -67,6 +130,15 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         the mean one at a time (a mixed pixel at an occluding edge, a grazing view, render
         noise in a shadow): a true surface voxel stays when most cameras agree, while the
         cameras of a voxel in free space see scattered surface points and disagree anyway.
+    sub : int
+        0: colours from the footprint pixels (``best`` as above). n > 0: the voxel is judged at
+        n^3 points spread evenly through it, each camera's colour the bilinear sample at a
+        point's projection (no pixel quantisation), and the most consistent point counts:
+        the surface may pass anywhere through the voxel, but all cameras must agree on one
+        3-D point (``best`` lets each camera pick its own pixel, which tolerates free-space
+        voxels too). A camera sees the voxel when the pixel under its centre is unoccluded.
+    accept : float
+        With ``sub``: stop at the first point whose ``std`` is at most this.
 
     Returns
     -------
@@ -79,6 +151,10 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
     r, g, b : float
         Mean of those per-camera colours.
     """
+    if sub > 0:
+        return _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks,
+                                   bits, use_sil, chroma, max_ratio, centers, nx, ny, nz,
+                                   cos_min, relative, trim, sub, accept)
     n = R.shape[0]
     s0 = 0.0
     s1 = 0.0
@@ -225,35 +301,7 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         m0 = s0 / nviews
         m1 = s1 / nviews
         m2 = s2 / nviews
-    nk = nviews
-    drop = int(trim * nviews)
-    if drop > 0 and nviews - drop >= 2:
-        keep = np.ones(nviews, np.uint8)
-        for _ in range(drop):
-            far = -1
-            fd = -1.0
-            for k in range(nviews):
-                if keep[k]:
-                    d0 = cols[k, 0] - m0
-                    d1 = cols[k, 1] - m1
-                    d2 = cols[k, 2] - m2
-                    d = d0 * d0 + d1 * d1 + d2 * d2
-                    if d > fd:
-                        fd = d
-                        far = k
-            keep[far] = 0
-            nk -= 1
-            s0 -= cols[far, 0]
-            s1 -= cols[far, 1]
-            s2 -= cols[far, 2]
-            q0 -= cols[far, 0] * cols[far, 0]
-            q1 -= cols[far, 1] * cols[far, 1]
-            q2 -= cols[far, 2] * cols[far, 2]
-            m0 = s0 / nk
-            m1 = s1 / nk
-            m2 = s2 / nk
-    var = (max(q0 / nk - m0 * m0, 0.0) + max(q1 / nk - m1 * m1, 0.0)
-           + max(q2 / nk - m2 * m2, 0.0)) / 3.0
+    var, m0, m1, m2 = trimmed_variance(cols, nviews, trim)
     if relative and not chroma:
         return nviews, math.sqrt(var) / ((m0 + m1 + m2) / 3.0 + DARK), m0, m1, m2
     if chroma:
@@ -263,6 +311,100 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
             sd = math.inf
         return nviews, sd, m0 * lm, m1 * lm, m2 * lm
     return nviews, math.sqrt(var), m0, m1, m2
+
+
+@numba.njit(cache=True, nogil=True)
+def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits,
+                        use_sil, chroma, max_ratio, centers, nx, ny, nz, cos_min, relative,
+                        trim, sub, accept):
+    """``consistency`` with ``sub`` > 0: the most consistent of sub^3 points in the voxel,
+    bilinear samples (same returns)."""
+    n = R.shape[0]
+    cams = np.empty(n, np.int64)
+    ncam = 0
+    use_normal = cos_min > -1.0 and (nx != 0.0 or ny != 0.0 or nz != 0.0)
+    for c in range(n):
+        if active[c] == 0:
+            continue
+        x, y, z = cam_point(R, t, c, X, Y, Z)
+        if ortho[c] == 0 and z <= vs:
+            continue
+        if use_normal:
+            dx = centers[c, 0] - X
+            dy = centers[c, 1] - Y
+            dz = centers[c, 2] - Z
+            if nx * dx + ny * dy + nz * dz < cos_min * math.sqrt(dx * dx + dy * dy + dz * dz):
+                continue
+        u, v = to_pixel(intr, ortho, c, x, y, z)
+        pu = int(math.floor(u + 0.5))
+        pv = int(math.floor(v + 0.5))
+        if pu < 0 or pv < 0 or pu >= size[c, 0] or pv >= size[c, 1]:
+            continue
+        if use_sil and masks[c, pv, pu] == 0:
+            return -1, 0.0, 0.0, 0.0, 0.0
+        if get_bit(bits, c, pv, pu):
+            continue
+        cams[ncam] = c
+        ncam += 1
+    if ncam == 0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    cols = np.empty((ncam, 3))
+    best_sd = math.inf
+    br = 0.0
+    bg = 0.0
+    bb = 0.0
+    npt = sub * sub * sub
+    for q in range(npt):
+        # the centre first (it settles most surface voxels), then the others
+        k = (q + npt // 2) % npt
+        ox = ((k // (sub * sub)) + 0.5) / sub - 0.5
+        oy = (((k // sub) % sub) + 0.5) / sub - 0.5
+        oz = ((k % sub) + 0.5) / sub - 0.5
+        PX = X + ox * vs
+        PY = Y + oy * vs
+        PZ = Z + oz * vs
+        lsum = 0.0
+        lmin = 1e300
+        lmax = 0.0
+        for m in range(ncam):
+            c = cams[m]
+            x, y, z = cam_point(R, t, c, PX, PY, PZ)
+            u, v = to_pixel(intr, ortho, c, x, y, z)
+            r, g, b = bilinear(images, c, u, v, size[c, 0], size[c, 1])
+            if chroma:
+                lum = (r + g + b) / 3.0
+                lsum += lum
+                lmin = min(lmin, lum)
+                lmax = max(lmax, lum)
+                f = 1.0 / max(lum, 1e-6)
+                r *= f
+                g *= f
+                b *= f
+            cols[m, 0] = r
+            cols[m, 1] = g
+            cols[m, 2] = b
+        var, m0, m1, m2 = trimmed_variance(cols, ncam, trim)
+        if chroma:
+            lm = lsum / ncam
+            sd = math.sqrt(var) * lm
+            if max_ratio > 0.0 and (lmax + 0.02) > max_ratio * (lmin + 0.02):
+                sd = math.inf
+            m0 *= lm
+            m1 *= lm
+            m2 *= lm
+        elif relative:
+            sd = math.sqrt(var) / ((m0 + m1 + m2) / 3.0 + DARK)
+        else:
+            sd = math.sqrt(var)
+        if sd < best_sd:
+            best_sd = sd
+            br = m0
+            bg = m1
+            bb = m2
+        if best_sd <= accept:
+            break
+    return ncam, best_sd, br, bg, bb
+
 
 
 @numba.njit(cache=True, nogil=True)

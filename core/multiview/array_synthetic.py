@@ -13,7 +13,7 @@ import numpy as np
 from ..camera import Camera, intrinsics
 from ..capture import Capture
 from ..errors import InputError
-from .synthetic import SpherePit, _sphere, render
+from .synthetic import SpherePit, _sphere, render, store_view
 
 #: World-to-camera rotation of a camera looking along world +Y with +Z up (OpenCV axes).
 FORWARD_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -134,13 +134,7 @@ def array_capture(scene=None, n=5, baseline=0.12, distance=3.0, width=160, heigh
         # the object is the ball; the wall is scenery
         _, dz, _ = render(ball, cam, ambient=ambient)
         mask = np.isfinite(dz) & (np.abs(dz - depth) < 1e-6)
-        rel = f"images/{cam.name}.exr"
-        arrays[rel] = img
-        arrays[f"ground_truth/{cam.name}_depth.pfm"] = depth
-        arrays[f"ground_truth/{cam.name}_mask.png"] = mask.astype(np.float32)
-        frames.append({"camera": cam.name, "image": rel})
-        gt[cam.name] = {"depth": f"ground_truth/{cam.name}_depth.pfm",
-                        "mask": f"ground_truth/{cam.name}_mask.png"}
+        store_view(arrays, frames, gt, cam.name, img, depth, mask)
     surf = scene.surface_samples(surface_samples)
     arrays["ground_truth/surface.ply"] = surf
     r = scene.radius

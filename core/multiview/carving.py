@@ -29,7 +29,7 @@ from numba import prange
 
 from ..progress import check_cancelled, report
 from ._photo import consistency, mark
-from ._project import bit_planes
+from ._project import bit_planes, cam_point, to_pixel
 
 
 @numba.njit(inline="always", cache=True, nogil=True)
@@ -81,7 +81,8 @@ def _normal(occ, i, j, l, rad):
 
 @numba.njit(cache=True, nogil=True)
 def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images, masks, bits,
-           use_sil, threshold, min_views, lead, best, chroma, max_ratio, cos_min, relative, trim):
+           use_sil, threshold, min_views, lead, best, chroma, max_ratio, cos_min, relative, trim,
+           sub):
     dims = occ.shape
     nk = dims[axis]
     n1 = dims[1] if axis == 0 else dims[0]
@@ -118,7 +119,7 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
                                               origin[2] + l * vs, vs, active, R, t, intr, ortho,
                                               size, images, masks, bits, use_sil, best, chroma,
                                               max_ratio, centers, ux, uy, uz, cos_min,
-                                              relative, trim)
+                                              relative, trim, sub, threshold)
                 if nv < 0 or (nv >= min_views and sd > threshold):
                     flag[p, q] = 1
         for p in range(n1):
@@ -142,10 +143,78 @@ def _sweep(occ, axis, sign, origin, vs, centers, R, t, intr, ortho, size, images
     return carved
 
 
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _combined_check(occ, ijk, origin, vs, centers, R, t, intr, ortho, size, images, masks,
+                    bits, zb, tol, use_sil, threshold, min_views, best, chroma, max_ratio,
+                    cos_min, relative, trim, sub, flag):
+    """Judge every surface voxel ``ijk[m]`` with all the cameras that see it: those in whose
+    z-buffer ``zb`` (of the current surface) its centre lies within ``tol`` metres of the
+    front. ``flag[m]`` = 1 marks the voxels to carve (``bits`` stays clear: the z-buffer
+    decides visibility)."""
+    n = R.shape[0]
+    for m in prange(ijk.shape[0]):
+        i = ijk[m, 0]
+        j = ijk[m, 1]
+        l = ijk[m, 2]
+        X = origin[0] + i * vs
+        Y = origin[1] + j * vs
+        Z = origin[2] + l * vs
+        active = np.zeros(n, np.uint8)
+        nact = 0
+        for c in range(n):
+            x, y, z = cam_point(R, t, c, X, Y, Z)
+            if ortho[c] == 0 and z <= 0.5 * vs:
+                continue
+            u, v = to_pixel(intr, ortho, c, x, y, z)
+            pu = int(math.floor(u + 0.5))
+            pv = int(math.floor(v + 0.5))
+            if pu < 0 or pv < 0 or pu >= size[c, 0] or pv >= size[c, 1]:
+                continue
+            if z <= zb[c, pv, pu] + tol:
+                active[c] = 1
+                nact += 1
+        flag[m] = 0
+        if nact < min_views:
+            continue
+        ux, uy, uz = _normal(occ, i, j, l, 2)
+        nv, sd, r, g, b = consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images,
+                                      masks, bits, use_sil, best, chroma, max_ratio, centers,
+                                      ux, uy, uz, cos_min, relative, trim, sub, threshold)
+        if nv < 0 or (nv >= min_views and sd > threshold):
+            flag[m] = 1
+
+
+def _carve_combined(views, occ, origin, vs, cams, threshold, min_views, use_silhouettes,
+                    best_match, chroma, max_ratio, cos_min, relative, trim, sub, bits):
+    """One combined check over the surface voxels of ``occ`` (carved in place); returns the
+    number carved."""
+    from .visibility import surface_mask, zbuffers
+    ijk = np.argwhere(surface_mask(occ.view(bool))).astype(np.int32)
+    if len(ijk) == 0:
+        return 0
+    zb = zbuffers(ijk, origin, vs, views)
+    flag = np.zeros(len(ijk), np.uint8)
+    R, t, intr, ortho, size = cams
+    bits[:] = 0
+    _combined_check(occ, ijk, origin, vs, views.centers, R, t, intr, ortho, size,
+                    views.images, views.masks, bits, zb, COMBINED_TOLERANCE * vs,
+                    use_silhouettes, threshold, min_views, best_match, chroma, max_ratio,
+                    cos_min, relative, trim, sub, flag)
+    gone = ijk[flag.astype(bool)]
+    occ[gone[:, 0], gone[:, 1], gone[:, 2]] = 0
+    return int(len(gone))
+
+
+#: Depth tolerance of the combined check's visibility test, in voxel edge lengths: the
+#: z-buffer splats each surface voxel over the box bounding its projected ball, so a visible
+#: voxel's centre may lie up to about one voxel behind a neighbour's splat.
+COMBINED_TOLERANCE = 1.0
+
+
 def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
                 use_silhouettes=True, max_passes=20, min_angle_deg=10.0, best_match=True,
                 chroma=False, max_ratio=3.0, max_view_angle_deg=60.0, relative=True, trim=0.25,
-                progress=None, cancelled=None):
+                combined=True, sub_points=0, progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters
@@ -186,11 +255,21 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
         ``threshold`` is a fraction of the voxel's mean brightness.
     trim : float
         Share of a voxel's cameras left out of its test as outliers.
+    combined : bool
+        After the six sweeps of each pass, judge every surface voxel once more with all the
+        cameras that see it, whichever side of it they lie on (visibility from z-buffers of
+        the current shape): Kutulakos and Seitz's combined check, which no single sweep can
+        make since each sees only the cameras on one side.
+    sub_points : int
+        0: each camera's colour from the voxel's footprint pixels (``best_match``); n > 0:
+        judge the voxel at n^3 points within it with bilinear samples and keep the most
+        consistent (see ``_photo.consistency``).
 
     Returns
     -------
     dict
-        ``passes`` run, ``carved`` per pass (list of int).
+        ``passes`` run, ``carved`` per pass (list of int, sweeps and combined check),
+        ``combined`` (of those, carved by the combined check).
     """
     origin = np.asarray(origin, np.float64)
     h, w = views.masks.shape[1:]
@@ -201,6 +280,7 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
     cos_min = math.cos(math.radians(float(max_view_angle_deg))) if max_view_angle_deg < 180 \
         else -1.0
     carved = []
+    by_combined = []
     sweeps = [(a, s) for a in range(3) for s in (1, -1)]
     for p in range(int(max_passes)):
         total = 0
@@ -213,12 +293,21 @@ def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
                             intr, ortho, size, views.images, views.masks, bits,
                             bool(use_silhouettes), float(threshold), int(min_views), lead,
                             bool(best_match), bool(chroma), float(max_ratio), cos_min,
-                            bool(relative), float(trim))
+                            bool(relative), float(trim), int(sub_points))
+        if combined:
+            check_cancelled(cancelled)
+            n_comb = _carve_combined(views, occ, origin, float(voxel_size),
+                                     (R, t, intr, ortho, size), float(threshold),
+                                     int(min_views), bool(use_silhouettes), bool(best_match),
+                                     bool(chroma), float(max_ratio), cos_min, bool(relative),
+                                     float(trim), int(sub_points), bits)
+            by_combined.append(n_comb)
+            total += n_comb
         carved.append(int(total))
         if total == 0:
             break
     report(progress, 1.0, "space carving: done")
-    return {"passes": len(carved), "carved": carved}
+    return {"passes": len(carved), "carved": carved, "combined": by_combined}
 
 
 def space_carving(capture, params, progress=None, cancelled=None):
@@ -266,7 +355,8 @@ def space_carving(capture, params, progress=None, cancelled=None):
                        params["shading_invariant"],
                        params["max_shading_ratio"],
                        params["max_view_angle_deg"], params["relative"],
-                       params["trim"],
+                       params["trim"], params.get("combined", True),
+                       params.get("sub_points", 0),
                        progress=subrange(progress, 0.05, 0.9), cancelled=cancelled)
     occ = occ.view(bool)
     if not occ.any():
@@ -274,7 +364,8 @@ def space_carving(capture, params, progress=None, cancelled=None):
                          f"{params['threshold']})")
     dense, surf, _ = colored_grid(occ, origin, vs, views)
     extras = {"method": name, "views": views.n, "visual_hull": n_hull,
-              "passes": info["passes"], "carved": info["carved"], "surface": surf}
+              "passes": info["passes"], "carved": info["carved"],
+              "carved_combined": info["combined"], "surface": surf}
     grid = VoxelGrid(occ, origin, vs, dense, extras=extras)
     if params.get("mesh"):
         from .mesh import grid_mesh

@@ -62,13 +62,13 @@ def _hull_distance(ijk, origin, vs, eq, out):
 @numba.njit(cache=True, nogil=True)
 def _eval_voxel(m, ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits, use_sil,
                 threshold, min_views, allcams, kept, colors, nvis, best, chroma, max_ratio, centers,
-                relative, trim):
+                relative, trim, sub):
     X = origin[0] + ijk[m, 0] * vs
     Y = origin[1] + ijk[m, 1] * vs
     Z = origin[2] + ijk[m, 2] * vs
     nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size, images,
                                    masks, bits, use_sil, best, chroma, max_ratio, centers, 0.0,
-                                   0.0, 0.0, -1.0, relative, trim)
+                                   0.0, 0.0, -1.0, relative, trim, sub, threshold)
     nvis[m] = max(nv, 0)
     if nv >= min_views and sd <= threshold:
         kept[m] = 1
@@ -89,7 +89,7 @@ def _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, 
 @numba.njit(cache=True, nogil=True)
 def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, size, images,
                   masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
-                  chroma, max_ratio, centers, relative, trim):
+                  chroma, max_ratio, centers, relative, trim, sub):
     """Layers l0 .. l1 - 1 one after the other, serially (small layers)."""
     for layer in range(l0, l1):
         a = starts[layer]
@@ -97,7 +97,7 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
         for q in range(a, b):
             _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks,
                         bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
-                        chroma, max_ratio, centers, relative, trim)
+                        chroma, max_ratio, centers, relative, trim, sub)
         for c in range(R.shape[0]):
             _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
@@ -105,14 +105,14 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _sweep_layer_parallel(layer, starts, order, ijk, origin, vs, R, t, intr, ortho, size,
                           images, masks, bits, use_sil, threshold, min_views, allcams, kept,
-                          colors, nvis, best, chroma, max_ratio, centers, relative, trim):
+                          colors, nvis, best, chroma, max_ratio, centers, relative, trim, sub):
     """One large layer: voxels in parallel, then the marks in parallel over cameras."""
     a = starts[layer]
     b = starts[layer + 1]
     for q in prange(a, b):
         _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits,
                     use_sil, threshold, min_views, allcams, kept, colors, nvis, best, chroma,
-                    max_ratio, centers, relative, trim)
+                    max_ratio, centers, relative, trim, sub)
     for c in prange(R.shape[0]):
         _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
@@ -124,7 +124,8 @@ PARALLEL_LAYER = 20000
 
 def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.15,
                  min_views=2, use_silhouettes=True, best_match=True, chroma=False,
-                 max_ratio=3.0, relative=True, trim=0.25, progress=None, cancelled=None):
+                 max_ratio=3.0, relative=True, trim=0.25, sub_points=0, progress=None,
+                 cancelled=None):
     """Voxel colouring of a grid.
 
     Parameters
@@ -155,6 +156,9 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
     trim : float
         Share of a voxel's cameras left out of its colour test as outliers (see
         ``_photo.consistency``).
+    sub_points : int
+        0: colours from the footprint pixels; n > 0: the most consistent of n^3 points in the
+        voxel, bilinear samples (see ``_photo.consistency``).
 
     Returns
     -------
@@ -207,7 +211,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
     args = (starts, order, ijk, origin, vs, R, t, intr, ortho, size, views.images, views.masks,
             bits, bool(use_silhouettes), float(threshold), int(min_views), allcams, kept, cols,
             nvis, bool(best_match), bool(chroma), float(max_ratio),
-            np.ascontiguousarray(views.centers, np.float64), bool(relative), float(trim))
+            np.ascontiguousarray(views.centers, np.float64), bool(relative), float(trim),
+            int(sub_points))
     layer = 0
     step = max(1, nl // 50)
     next_report = 0
@@ -284,6 +289,7 @@ def voxel_coloring(capture, params, progress=None, cancelled=None):
                                     params["shading_invariant"],
                                     params["max_shading_ratio"],
                                     params["relative"], params["trim"],
+                                    params.get("sub_points", 0),
                                     progress=subrange(progress, 0.05, 0.95), cancelled=cancelled)
     if not occ.any():
         raise InputError(f"{name}: no voxel is photo-consistent; raise threshold (now "

@@ -38,7 +38,9 @@ def grid_mesh(grid, fill=True, smooth=0.5):
         occ = ndimage.binary_fill_holes(occ)
     vol = np.pad(occ, 2).astype(np.float32)
     if smooth > 0:
-        vol = ndimage.gaussian_filter(vol, float(smooth))
+        blurred = ndimage.gaussian_filter(vol, float(smooth))
+        # a lone voxel (or a one-voxel line) blurs below the 0.5 level: contour it unblurred
+        vol = blurred if blurred.max() > 0.5 else vol
     verts, faces, normals, _ = marching_cubes(vol, level=0.5)
     vs = float(grid.voxel_size)
     verts = np.asarray(grid.origin, np.float64) + (verts.astype(np.float64) - 2.0) * vs

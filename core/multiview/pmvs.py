@@ -10,9 +10,14 @@ set) that are grown from a few reliable seeds:
    ray and its normal turned to maximise the mean NCC of its mu x mu grid over the images
    that see it (``pmvs_kernels.make_patch``), kept when at least ``min_views`` images agree.
 2. Expansion: every patch tries the 4 neighbouring cells of its cell (``cell`` x ``cell``
-   pixels) in each image of V*(p); a cell without a neighbouring patch gets a new patch on
-   the parent's tangent plane (with that image as its reference), refined and verified the
-   same way. Waves run until no patch is added.
+   pixels) in each image of V*(p); a cell that holds no patch at all (none of Q^t or Q^f:
+   a neighbour means the surface is there, another patch a depth discontinuity) gets a new
+   patch on the parent's tangent plane (with that image as its reference), refined and
+   verified the same way, its V(p) cut by the depth-map test against the patches made so
+   far. The new patches of a wave are kept best first while their cell is still empty, each
+   registered in the cells of its V(p) before the next is judged, so an expansion adds at
+   most one patch per image cell; a cell is tried at most ``_MAX_CELL_TRIES`` times. Waves
+   run until no patch is added.
 3. Filtering: visibility consistency, depth-map visibility count and weak regularisation
    (``pmvs_kernels.filter_patches``).
 
@@ -42,6 +47,10 @@ from .views import load_views
 _MAX_CANDIDATES = 64
 #: Expansion waves per iteration at most (a wave grows the patches by one cell).
 _MAX_WAVES = 400
+#: Attempts per image cell and expansion (one a wave): a cell whose patch failed
+#: refinement or verification this often is left alone, so hopeless cells (noise, edges)
+#: are not tried again by every new neighbour.
+_MAX_CELL_TRIES = 3
 
 
 class _Patches:
@@ -185,7 +194,11 @@ def _cell_grid(views, cell):
 
 def _expand(views, params, patches, progress, cancelled, label, frontier=None):
     """Stage 2: waves of expansion into empty neighbouring cells, starting from the patches
-    ``frontier`` (default: all); returns the number of patches added."""
+    ``frontier`` (default: all); returns the number of patches added.
+
+    A cell is tried only while it holds no patch in Q^t or Q^f (any patch whose V(p) includes
+    the image), at most :data:`_MAX_CELL_TRIES` times, and a new patch is kept only when it
+    takes such an empty cell, so the count stays below the number of cells in the images."""
     n = views.n
     cams = _kernel_args(views)
     cell = params["cell"]
@@ -196,6 +209,9 @@ def _expand(views, params, patches, progress, cancelled, label, frontier=None):
               params["max_shift_px"], params["refine_iterations"], params["min_contrast"],
               params["use_silhouettes"])
     frontier = np.arange(len(patches)) if frontier is None else np.asarray(frontier)
+    occ = np.zeros((n, ncy, ncx), np.int32)
+    K.mark_cells(patches.centers, patches.vis, 1, *cams[:5], cell, occ)
+    tries = np.zeros((n, ncy, ncx), np.int32)
     added = 0
     report(progress, 0.0, f"pmvs: {label}, from {len(frontier)} of {len(patches)} patches")
     for wave in range(_MAX_WAVES):
@@ -204,41 +220,52 @@ def _expand(views, params, patches, progress, cancelled, label, frontier=None):
         check_cancelled(cancelled)
         report(progress, min(0.95, wave / 40.0),
                f"pmvs: {label}, wave {wave + 1}, {len(patches)} patches")
-        alive = np.ones(len(patches), np.uint8)
-        start, pid, _ = K.cell_lists(patches.centers, patches.vis, alive, *cams[:5], cell,
-                                     ncy, ncx)
         # the paper expands into the cells of every image of V*(p), each new patch taking
         # that image as its reference, so the front crosses from one camera's view to another
         pp, pj = np.nonzero(patches.vis[frontier] == 2)
         pp = frontier[pp].astype(np.int64)
         pj = pj.astype(np.int64)
-        S = 4 * len(pp)
+        key = np.full(4 * len(pp), -1, np.int64)
+        c0 = np.zeros((4 * len(pp), 3))
+        K.expansion_targets(pp, pj, patches.centers, patches.normals, occ, tries,
+                            _MAX_CELL_TRIES, cell, params["use_silhouettes"], *cams[:5],
+                            views.centers, views.masks, key, c0)
+        slot = np.flatnonzero(key >= 0)
+        if len(slot) == 0:
+            break
+        # one attempt per target cell and wave, from its best-scoring parent
+        parent = pp[slot // 4]
+        order = np.lexsort((-patches.score[parent], key[slot]))
+        slot, parent = slot[order], parent[order]
+        first = np.r_[True, key[slot][1:] != key[slot][:-1]]
+        slot, parent = slot[first], parent[first]
+        att_key = key[slot]
+        np.add.at(tries.reshape(-1), att_key, 1)
+        S = len(slot)
         out_c = np.zeros((S, 3))
         out_n = np.zeros((S, 3))
         out_vis = np.zeros((S, n), np.uint8)
         out_col = np.zeros((S, 3))
         out_score = np.full(S, K.FAILED)
-        out_key = np.full(S, -1, np.int64)
-        K.expand_wave(pp, pj, patches.centers, patches.normals, patches.foot, start, pid, cell,
-                      ncy, ncx, *common, *cams, out_c, out_n, out_vis, out_col, out_score,
-                      out_key)
+        cl_start, cl_pid, cl_depth = K.cell_lists(patches.centers, patches.vis,
+                                                  np.ones(len(patches), np.uint8), *cams[:5],
+                                                  cell, ncy, ncx)
+        K.expand_attempts(att_key, np.ascontiguousarray(c0[slot]),
+                          np.ascontiguousarray(patches.normals[parent]), cell, ncy, ncx,
+                          *common, *cams, cl_start, cl_pid, cl_depth, patches.centers,
+                          patches.normals, patches.foot, out_c, out_n, out_vis, out_col,
+                          out_score)
         good = np.flatnonzero(out_score > K.FAILED)
-        if len(good) == 0:
-            break
-        # best first, a new patch is kept when its reference cell holds no new neighbour yet
+        # best first, a new patch is kept when its target cell is still empty
         order = good[np.argsort(-out_score[good], kind="stable")]
-        cand_ref = pj[np.arange(S) // 4]
-        cand_foot = np.zeros(S)
-        cand_foot[good] = _footprint(views, out_c[good], cand_ref[good])
         keep = np.zeros(S, np.uint8)
-        K.first_in_cells(order, out_c, out_n, out_vis, cand_ref, cand_foot, cell, ncy, ncx,
-                         params["neighbour_px"], *cams[:5], keep)
+        K.claim_cells(order, att_key, out_c, out_vis, *cams[:4], cell, occ, keep)
         pick = np.flatnonzero(keep)
         if len(pick) == 0:
             break
-        refs = cand_ref[pick]
+        refs = att_key[pick] // (ncy * ncx)
         frontier = patches.add(out_c[pick], out_n[pick], refs, out_vis[pick], out_score[pick],
-                               out_col[pick], cand_foot[pick])
+                               out_col[pick], _footprint(views, out_c[pick], refs))
         added += len(pick)
     return added
 
@@ -311,7 +338,10 @@ def patch_mvs(views, bounds, params, progress=None, cancelled=None):
     -------
     patches : _Patches
     stats : dict
-        Counts and seconds per stage, and patches per second.
+        Counts and seconds per stage (per iteration: patches ``added`` by the expansion,
+        ``expanded`` to before the filters, ``removed`` by them), ``silhouette_cells`` (the
+        image cells whose centre lies in a silhouette: an expansion adds at most that many
+        patches) and patches per second.
     """
     t0 = time.perf_counter()
     n = views.n
@@ -337,8 +367,12 @@ def patch_mvs(views, bounds, params, progress=None, cancelled=None):
     tried = _seeds(views, features, params, bounds, patches, occ,
                    subrange(progress, 0.0, 0.25), cancelled)
     t_match = time.perf_counter() - t0
+    # the bound of the expansion: every patch made there takes an empty cell of its
+    # reference image whose centre pixel lies in the silhouette
+    mask_cells = int(views.masks[:, cell // 2::cell, cell // 2::cell].astype(bool).sum())
     stats = {"features": int(start[-1]), "features_tried": int(tried),
-             "seed_patches": len(patches), "matching_s": round(t_match, 3), "iterations": []}
+             "seed_patches": len(patches), "silhouette_cells": mask_cells,
+             "matching_s": round(t_match, 3), "iterations": []}
     if len(patches) == 0:
         raise InputError("pmvs found no seed patch: no feature matched in at least "
                          f"{params['min_views']} images. Use a textured object, more views "
@@ -352,12 +386,13 @@ def patch_mvs(views, bounds, params, progress=None, cancelled=None):
         added = _expand(views, params, patches, subrange(progress, a, a + 0.85 * (b - a)),
                         cancelled, f"expansion {it + 1}/{iters}", frontier)
         t2 = time.perf_counter()
+        expanded = len(patches)
         check_cancelled(cancelled)
         report(progress, a + 0.85 * (b - a), f"pmvs: filtering {it + 1}/{iters}")
         gone_c, gone_v = _filter(views, params, patches)
         frontier = _around_removed(views, params, patches, gone_c, gone_v)
-        stats["iterations"].append({"added": int(added), "removed": len(gone_c),
-                                    "patches": len(patches),
+        stats["iterations"].append({"added": int(added), "expanded": expanded,
+                                    "removed": len(gone_c), "patches": len(patches),
                                     "expansion_s": round(t2 - t1, 3),
                                     "filtering_s": round(time.perf_counter() - t2, 3)})
     seconds = time.perf_counter() - t0

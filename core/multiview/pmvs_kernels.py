@@ -265,10 +265,41 @@ def _nelder_mead(simplex, fv, iters, views, nv, O, D, A, dc, lam0, step, n0, e1,
     return best
 
 
+@numba.njit(inline="always", **_JIT)
+def _occluded(j, X0, X1, X2, N0, N1, N2, foot_new, R, t, intr, ortho, cl_start, cl_pid,
+              cl_depth, centers_p, normals_p, foot_p, cell, ncy, ncx, rho_px):
+    """The depth-map test of V(p): does a registered patch lie in front of (X, N) in image j's
+    cell without being its neighbour? ``cl_*`` are :func:`cell_lists` of the patches made so
+    far (a single-entry ``cl_start`` means none)."""
+    if cl_start.shape[0] <= 1:
+        return False
+    u, v, z = _project(R, t, intr, ortho, j, X0, X1, X2)
+    if z <= 1e-9:
+        return False
+    cx = int(math.floor((u + 0.5) / cell))
+    cy = int(math.floor((v + 0.5) / cell))
+    if cx < 0 or cy < 0 or cx >= ncx or cy >= ncy:
+        return False
+    qc = (j * ncy + cy) * ncx + cx
+    for e in range(cl_start[qc], cl_start[qc + 1]):
+        if cl_depth[e] >= z:
+            continue
+        q = cl_pid[e]
+        d0 = X0 - centers_p[q, 0]
+        d1 = X1 - centers_p[q, 1]
+        d2 = X2 - centers_p[q, 2]
+        a = abs(d0 * N0 + d1 * N1 + d2 * N2)
+        b = abs(d0 * normals_p[q, 0] + d1 * normals_p[q, 1] + d2 * normals_p[q, 2])
+        if a + b >= rho_px * (foot_new + foot_p[q]):
+            return True
+    return False
+
+
 @numba.njit(**_JIT)
 def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, iters,
                min_std, use_mask, R, t, intr, ortho, size, centers, images, masks,
-               out_c, out_n, out_vis, out_col):
+               cl_start, cl_pid, cl_depth, centers_p, normals_p, foot_p, cell, ncy, ncx,
+               rho_px, out_c, out_n, out_vis, out_col):
     """Build, refine and verify one patch (the paper's section 3.2, steps shared by the
     initial matching and the expansion).
 
@@ -296,6 +327,12 @@ def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, it
     min_std : float
         Smallest standard deviation of the reference samples relative to their mean: flat
         patches (smooth shading, no texture) correlate with anything and are refused.
+    cl_start, cl_pid, cl_depth : (n ncy ncx + 1,), (E,), (E,)
+        :func:`cell_lists` of the patches made so far (``centers_p`` (P, 3), ``normals_p``
+        (P, 3), ``foot_p`` (P,) metres per pixel), for the depth-map test of V(p): an image
+        where a non-neighbour patch lies in front of the new one in its cell (``cell``
+        pixels, ``ncy`` x ``ncx`` per image; neighbours within ``rho_px`` footprints) does
+        not see it. A ``cl_start`` of one entry skips the test (the initial matching).
 
     Returns
     -------
@@ -365,10 +402,14 @@ def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, it
     X2 = O[2] + lam0 * dc2
     if not _grid_points(O, D, X0, X1, X2, n0[0], n0[1], n0[2], Xg):
         return FAILED
+    foot0 = lam0 / intr[r, 0]
     nv = 0
     for j in range(n):
         if j == r or not _in_view(j, X0, X1, X2, n0[0], n0[1], n0[2], R, t, intr, ortho, size,
                                   centers, masks, use_mask, margin, cos_max):
+            continue
+        if _occluded(j, X0, X1, X2, n0[0], n0[1], n0[2], foot0, R, t, intr, ortho, cl_start,
+                     cl_pid, cl_depth, centers_p, normals_p, foot_p, cell, ncy, ncx, rho_px):
             continue
         if _ncc_view(j, Xg, A, R, t, intr, ortho, size, images, buf) >= thr0:
             views[nv] = j
@@ -404,6 +445,10 @@ def make_patch(c0, n0, r, u0, v0, half, thr0, thr, gamma, cos_max, max_shift, it
         if not _in_view(j, X0, X1, X2, N0, N1, N2, R, t, intr, ortho, size, centers, masks,
                         use_mask, margin, cos_max):
             continue
+        # V(p) after refinement: only the images where no other surface hides the patch
+        if _occluded(j, X0, X1, X2, N0, N1, N2, lam / intr[r, 0], R, t, intr, ortho, cl_start,
+                     cl_pid, cl_depth, centers_p, normals_p, foot_p, cell, ncy, ncx, rho_px):
+            continue
         out_vis[j] = 1
         s = _ncc_view(j, Xg, A, R, t, intr, ortho, size, images, buf)
         if s >= thr:
@@ -436,6 +481,12 @@ def match_seeds(I, slot_feat, fu, fv, cand_start, cand_xyz, occ, cell, half, thr
     facing I, until one gives a patch (the paper's section 3.2). Features in a cell of I that
     already holds a patch (``occ`` (n, ncy, ncx) > 0) are skipped."""
     S = slot_feat.shape[0]
+    # no depth-map test for the seeds (the paper's V(p) of a seed is its photo-consistency)
+    no_start = np.zeros(1, np.int64)
+    no_pid = np.zeros(0, np.int64)
+    no_depth = np.zeros(0)
+    no_c = np.zeros((0, 3))
+    no_foot = np.zeros(0)
     for s in prange(S):
         out_score[s] = FAILED
         f = slot_feat[s]
@@ -466,6 +517,7 @@ def match_seeds(I, slot_feat, fu, fv, cand_start, cand_xyz, occ, cell, half, thr
             n0[2] = d2 / dn
             sc = make_patch(c0, n0, I, u, v, half, thr0, thr, gamma, cos_max, max_shift, iters,
                             min_std, use_mask, R, t, intr, ortho, size, centers, images, masks,
+                            no_start, no_pid, no_depth, no_c, no_c, no_foot, cell, 1, 1, 1.0,
                             out_c[s], out_n[s], out_vis[s], out_col[s])
             if sc > FAILED:
                 out_score[s] = sc
@@ -594,34 +646,42 @@ def _neighbours(centers_p, normals_p, foot, p, q, rho_px):
 
 
 @numba.njit(parallel=True, **_JIT)
-def expand_wave(pair_patch, pair_image, centers_p, normals_p, foot, start, pid, cell, ncy, ncx,
-                rho_px, half, thr0, thr, gamma, cos_max, max_shift, iters, min_std, use_mask,
-                R, t, intr, ortho, size, centers, images, masks, out_c, out_n, out_vis,
-                out_col, out_score, out_key):
-    """One wave of expansion (the paper's section 3.3). For every pair q of a patch p =
-    ``pair_patch[q]`` and an image r = ``pair_image[q]`` of V*(p), the 4 cells around p's cell
-    in r are tried; a cell that holds no neighbour of p gets a new patch with reference r,
-    started where the ray through the cell centre meets p's tangent plane, with p's normal,
-    then refined and verified. Slot ``4 q + k`` of the outputs receives the attempt in
-    direction k, and ``out_key`` the new patch's cell (for keeping one patch per cell)."""
+def expansion_targets(pair_patch, pair_image, centers_p, normals_p, occ, tries, max_tries,
+                      cell, use_mask, R, t, intr, ortho, size, centers, masks, out_key, out_c0):
+    """The cells C(p) of one expansion wave (the paper's section 3.3). For every pair q of a
+    patch p = ``pair_patch[q]`` and an image r = ``pair_image[q]`` of V*(p), each of the 4
+    cells around p's cell in r is a target when it is empty (``occ`` (n, ncy, ncx) counts the
+    patches registered there through V(p), the paper's Q^t and Q^f: a neighbour of p means
+    the surface is already there, any other patch a depth discontinuity), inside the
+    silhouette and tried fewer than ``max_tries`` times (``tries`` (n, ncy, ncx)). Slot
+    ``4 q + k`` receives the flat cell index (``out_key``, -1 for no target) of direction k
+    and where the ray through the cell centre meets p's tangent plane (``out_c0``)."""
     F = pair_patch.shape[0]
+    ncy = occ.shape[1]
+    ncx = occ.shape[2]
     for q in prange(F):
         p = pair_patch[q]
         r = pair_image[q]
         for k in range(4):
-            out_score[4 * q + k] = FAILED
+            out_key[4 * q + k] = -1
         u, v, z = _project(R, t, intr, ortho, r, centers_p[p, 0], centers_p[p, 1],
                            centers_p[p, 2])
         if z <= 1e-9:
             continue
         cx = int(math.floor((u + 0.5) / cell))
         cy = int(math.floor((v + 0.5) / cell))
-        c0 = np.empty(3)
-        n0 = np.empty(3)
+        N0 = normals_p[p, 0]
+        N1 = normals_p[p, 1]
+        N2 = normals_p[p, 2]
+        O = centers[r]
+        num = (N0 * (centers_p[p, 0] - O[0]) + N1 * (centers_p[p, 1] - O[1])
+               + N2 * (centers_p[p, 2] - O[2]))
         for k in range(4):
             nx = cx + (1 if k == 0 else (-1 if k == 1 else 0))
             ny = cy + (1 if k == 2 else (-1 if k == 3 else 0))
             if nx < 0 or ny < 0 or nx >= ncx or ny >= ncy:
+                continue
+            if occ[r, ny, nx] > 0 or tries[r, ny, nx] >= max_tries:
                 continue
             uc = (nx + 0.5) * cell - 0.5
             vc = (ny + 0.5) * cell - 0.5
@@ -629,38 +689,43 @@ def expand_wave(pair_patch, pair_image, centers_p, normals_p, foot, start, pid, 
                 continue
             if use_mask and masks[r, int(vc + 0.5), int(uc + 0.5)] == 0:
                 continue
-            qc = (r * ncy + ny) * ncx + nx
-            blocked = False
-            for e in range(start[qc], start[qc + 1]):
-                if _neighbours(centers_p, normals_p, foot, p, pid[e], rho_px):
-                    blocked = True
-                    break
-            if blocked:
-                continue
             d0, d1, d2 = _ray(R, intr, r, uc, vc)
-            N0 = normals_p[p, 0]
-            N1 = normals_p[p, 1]
-            N2 = normals_p[p, 2]
             den = N0 * d0 + N1 * d1 + N2 * d2
             if den > -1e-9:
                 continue
-            O = centers[r]
-            s = (N0 * (centers_p[p, 0] - O[0]) + N1 * (centers_p[p, 1] - O[1])
-                 + N2 * (centers_p[p, 2] - O[2])) / den
+            s = num / den
             if s <= 0.0:
                 continue
-            c0[0] = O[0] + s * d0
-            c0[1] = O[1] + s * d1
-            c0[2] = O[2] + s * d2
-            n0[0] = N0
-            n0[1] = N1
-            n0[2] = N2
             slot = 4 * q + k
-            sc = make_patch(c0, n0, r, uc, vc, half, thr0, thr, gamma, cos_max, max_shift,
-                            iters, min_std, use_mask, R, t, intr, ortho, size, centers, images,
-                            masks, out_c[slot], out_n[slot], out_vis[slot], out_col[slot])
-            out_score[slot] = sc
-            out_key[slot] = qc
+            out_key[slot] = (r * ncy + ny) * ncx + nx
+            out_c0[slot, 0] = O[0] + s * d0
+            out_c0[slot, 1] = O[1] + s * d1
+            out_c0[slot, 2] = O[2] + s * d2
+
+
+@numba.njit(parallel=True, **_JIT)
+def expand_attempts(att_key, att_c0, att_n0, cell, ncy, ncx, rho_px, half, thr0, thr, gamma,
+                    cos_max, max_shift, iters, min_std, use_mask, R, t, intr, ortho, size,
+                    centers, images, masks, cl_start, cl_pid, cl_depth, centers_p, normals_p,
+                    foot_p, out_c, out_n, out_vis, out_col, out_score):
+    """The new patches of one wave: attempt a gets reference image ``att_key[a] // (ncy
+    ncx)``, its centre on the ray through the centre of that cell, starting at ``att_c0[a]``
+    with the parent's normal ``att_n0[a]``, refined and verified by :func:`make_patch` (with
+    the depth-map test against the patches of ``cl_*``); ``out_score[a]`` is its mean NCC or
+    :data:`FAILED`."""
+    A = att_key.shape[0]
+    for a in prange(A):
+        key = att_key[a]
+        r = key // (ncy * ncx)
+        rem = key - r * ncy * ncx
+        ny = rem // ncx
+        nx = rem - ny * ncx
+        out_score[a] = make_patch(att_c0[a], att_n0[a], r, (nx + 0.5) * cell - 0.5,
+                                  (ny + 0.5) * cell - 0.5, half, thr0, thr, gamma, cos_max,
+                                  max_shift, iters, min_std, use_mask, R, t, intr, ortho, size,
+                                  centers, images, masks, cl_start, cl_pid, cl_depth, centers_p,
+                                  normals_p, foot_p, cell, ncy, ncx, rho_px, out_c[a], out_n[a],
+                                  out_vis[a], out_col[a])
 
 
 @numba.njit(parallel=True, **_JIT)
@@ -727,53 +792,30 @@ def filter_patches(centers_p, normals_p, score, vis, foot, alive, start, pid, de
         keep3[p] = 1 if (tot > 0 and nb >= min_fraction * tot) else 0
 
 
-@numba.njit(inline="always", **_JIT)
-def _close(ca, na, fa, a, cb, nb, fb, b, rho_px):
-    """:func:`_neighbours` between patch a of (ca, na, fa) and patch b of (cb, nb, fb)."""
-    d0 = ca[a, 0] - cb[b, 0]
-    d1 = ca[a, 1] - cb[b, 1]
-    d2 = ca[a, 2] - cb[b, 2]
-    x = abs(d0 * na[a, 0] + d1 * na[a, 1] + d2 * na[a, 2])
-    y = abs(d0 * nb[b, 0] + d1 * nb[b, 1] + d2 * nb[b, 2])
-    return x + y < rho_px * (fa[a] + fb[b])
-
-
 @numba.njit(**_JIT)
-def first_in_cells(order, cand_c, cand_n, cand_vis, cand_ref, cand_foot, cell, ncy, ncx,
-                   rho_px, R, t, intr, ortho, size, keep):
-    """Keep the new patches of one expansion wave, best first (``order``), whose cell in
-    their reference image holds no neighbour among the new patches kept before them (each
-    registered in the cells of its V*(p)): the attempts of one wave run in parallel and do not
-    see each other, so two of them may have filled the same cell from two images."""
+def claim_cells(order, cand_key, cand_c, cand_vis, R, t, intr, ortho, cell, occ, keep):
+    """Keep the new patches of one wave, best first (``order``), whose target cell
+    ``cand_key`` is still empty in ``occ`` (n, ncy, ncx), and register each kept one in the
+    cells of every image of its V(p) (``cand_vis`` >= 1) before the next is judged: the
+    attempts of a wave run in parallel without seeing each other. Every kept patch so takes a
+    cell that held no patch, so an expansion adds at most as many patches as there are cells."""
     n = R.shape[0]
-    slot = np.full(n * ncy * ncx, -1, np.int64)
-    qs = np.empty(n, np.int64)
+    ncy = occ.shape[1]
+    ncx = occ.shape[2]
+    flat = occ.reshape(-1)
+    one = np.zeros((1, 3))
     for o in range(order.shape[0]):
         c = order[o]
         keep[c] = 0
-        nq = 0
-        dup = False
-        for j in range(n):
-            if cand_vis[c, j] < 2:
-                continue
-            u, v, z = _project(R, t, intr, ortho, j, cand_c[c, 0], cand_c[c, 1], cand_c[c, 2])
-            if z <= 1e-9:
-                continue
-            cx = int(math.floor((u + 0.5) / cell))
-            cy = int(math.floor((v + 0.5) / cell))
-            if cx < 0 or cy < 0 or cx >= ncx or cy >= ncy:
-                continue
-            qc = (j * ncy + cy) * ncx + cx
-            qs[nq] = qc
-            nq += 1
-            s2 = slot[qc]
-            if j == cand_ref[c] and s2 >= 0 and _close(cand_c, cand_n, cand_foot, c, cand_c,
-                                                       cand_n, cand_foot, s2, rho_px):
-                dup = True
-                break
-        if dup:
+        if flat[cand_key[c]] > 0:
             continue
         keep[c] = 1
-        for k in range(nq):
-            if slot[qs[k]] < 0:
-                slot[qs[k]] = c
+        one[0, 0] = cand_c[c, 0]
+        one[0, 1] = cand_c[c, 1]
+        one[0, 2] = cand_c[c, 2]
+        for j in range(n):
+            if cand_vis[c, j] < 1:
+                continue
+            cx, cy, _ = _patch_cell(R, t, intr, ortho, j, one, 0, cell, ncy, ncx)
+            if cx >= 0:
+                occ[j, cy, cx] += 1

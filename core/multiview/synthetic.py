@@ -159,6 +159,36 @@ def render(scene, camera, light=(0.3, -0.4, 0.85), ambient=0.5, background=0.0, 
     return img.reshape(hw + (3,)), depth.reshape(hw), hit.reshape(hw)
 
 
+def store_view(arrays, frames, ground_truth, camera_name, image, depth, mask):
+    """Add one camera's rendering to the in-memory contents of a :class:`Capture`.
+
+    Parameters
+    ----------
+    arrays : dict
+        Capture-relative path -> array; gets ``images/<camera>.exr`` and the ground-truth
+        depth and mask.
+    frames : list of dict
+        Gets one frame of ``camera_name``.
+    ground_truth : dict
+        Gets ``camera_name -> {"depth": path, "mask": path}``.
+    camera_name : str
+    image : (H, W, 3) float32
+        Linear radiance.
+    depth : (H, W) float32
+        Camera-z depth (metres), NaN on the background.
+    mask : (H, W) bool
+        The object's pixels.
+    """
+    rel = f"images/{camera_name}.exr"
+    depth_rel = f"ground_truth/{camera_name}_depth.pfm"
+    mask_rel = f"ground_truth/{camera_name}_mask.png"
+    arrays[rel] = image
+    arrays[depth_rel] = depth
+    arrays[mask_rel] = mask.astype(np.float32)
+    frames.append({"camera": camera_name, "image": rel})
+    ground_truth[camera_name] = {"depth": depth_rel, "mask": mask_rel}
+
+
 def synthetic_capture(scene=None, rings=((24, 30.0),), width=160, height=120, distance=4.0,
                       focal_px=None, surface_samples=20000, rig="ring", **shading):
     """An in-memory :class:`Capture` of ``scene`` seen by rings of inward-looking cameras.
@@ -197,14 +227,7 @@ def synthetic_capture(scene=None, rings=((24, 30.0),), width=160, height=120, di
     cams = cameras_looking_at(eyes, scene.center, width, height, focal_px)
     arrays, frames, gt = {}, [], {}
     for cam in cams:
-        img, depth, mask = render(scene, cam, **shading)
-        rel = f"images/{cam.name}.exr"
-        arrays[rel] = img
-        arrays[f"ground_truth/{cam.name}_depth.pfm"] = depth
-        arrays[f"ground_truth/{cam.name}_mask.png"] = mask.astype(np.float32)
-        frames.append({"camera": cam.name, "image": rel})
-        gt[cam.name] = {"depth": f"ground_truth/{cam.name}_depth.pfm",
-                        "mask": f"ground_truth/{cam.name}_mask.png"}
+        store_view(arrays, frames, gt, cam.name, *render(scene, cam, **shading))
     surf = scene.surface_samples(surface_samples)
     arrays["ground_truth/surface.ply"] = surf
     obj = {"name": "sphere_pit" if scene.pit_radius > 0 else "sphere",

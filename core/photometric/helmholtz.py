@@ -22,6 +22,7 @@ import numba
 import numpy as np
 
 from ..errors import CaptureError, InputError
+from ..memory import check_allocation
 
 
 @numba.njit(cache=True, nogil=True)
@@ -253,6 +254,11 @@ def helmholtz_stereo(cameras, images, pairs, mask, depth_range, n_depths=128, re
     pix = np.flatnonzero(mask.ravel())
     vv, uu = np.divmod(pix, refcam.width)
     O, Dr = refcam.pixel_rays(np.stack([uu, vv], axis=1).astype(np.float64))
+    # the (pixels, depths) float64 costs; a box window adds 4 (H, W, depths) float64 volumes
+    check_allocation("Helmholtz cost volume",
+                     (len(pix) if window <= 0 else 5 * mask.size, int(n_depths)), 8,
+                     "lower n_depths or the image resolution" +
+                     (", or set window=0" if window > 0 else ""))
     depths = np.linspace(near, far, int(n_depths))
     cost = np.empty((len(pix), len(depths)))
     _cost_volume(O, Dr, depths, Ks, Rs, ts, C, stack, pa, pb, ia, ib, int(min_pairs), cost)

@@ -10,9 +10,9 @@ import os
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import FileFormatError, InputError
 from ..io.atomic import atomic_folder, atomic_write_bytes
-from ..io.exchange import _rotation_to_quaternion
+from ..io.exchange import _rotation_to_quaternion, read_text_lines
 
 
 def write_colmap_model(folder, cameras, points, cam_idx, pt_idx, uv, dist=None, colors=None,
@@ -97,12 +97,32 @@ def write_colmap_model(folder, cameras, points, cam_idx, pt_idx, uv, dist=None, 
 
 
 def read_colmap_points(folder):
-    """(P, 3) points of a COLMAP ``points3D.txt`` (in file order) and their track lengths."""
+    """Points of a COLMAP ``points3D.txt``.
+
+    Returns
+    -------
+    points : (P, 3) float64
+        In file order (world units of the model).
+    lengths : (P,) int64
+        Track length (observations) of each point.
+
+    Raises
+    ------
+    FileFormatError
+        A missing or malformed file; the message names the file and the line.
+    """
+    path = os.path.join(folder, "points3D.txt")
     pts, lengths = [], []
-    for ln in open(os.path.join(folder, "points3D.txt"), encoding="utf-8"):
+    for lineno, ln in enumerate(read_text_lines(path, "COLMAP points"), start=1):
         w = ln.split()
         if not w or w[0].startswith("#"):
             continue
-        pts.append([float(v) for v in w[1:4]])
+        if len(w) < 8:
+            raise FileFormatError(f"{path} line {lineno}: expected POINT3D_ID X Y Z R G B "
+                                  "ERROR TRACK...")
+        try:
+            pts.append([float(v) for v in w[1:4]])
+        except ValueError:
+            raise FileFormatError(f"{path} line {lineno}: X Y Z must be numbers") from None
         lengths.append((len(w) - 8) // 2)
-    return np.array(pts).reshape(-1, 3), np.array(lengths, dtype=np.int64)
+    return np.array(pts, dtype=np.float64).reshape(-1, 3), np.array(lengths, dtype=np.int64)

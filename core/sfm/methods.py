@@ -72,6 +72,13 @@ def _track(capture, params, progress, cancelled, K=None):
     if tr.uv.shape[1] < 8:
         raise InputError(f"only {tr.uv.shape[1]} tracks last {params['min_track_length']} "
                          "frames or more; the images need more texture or smaller motion")
+    # a still camera gives long tracks that do not move: no baseline, any poses fit them
+    with np.errstate(invalid="ignore"):
+        travel = np.linalg.norm(np.nanmax(tr.uv, axis=0) - np.nanmin(tr.uv, axis=0), axis=1)
+    if not np.nanmedian(travel) >= 1.0:
+        raise InputError(f"the tracks barely move (median {np.nanmedian(travel):.2g} px over "
+                         "their frames): the camera stood still, so there is no baseline to "
+                         "triangulate; use images taken while moving around the object")
     return tr
 
 

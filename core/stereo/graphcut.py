@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from ..errors import InputError
+from ..memory import check_allocation
 from ..progress import check_cancelled, report, subrange
 from .maxflow import bk_maxflow, grid_topology
 
@@ -544,8 +545,9 @@ def _energy_terms(L, R, dmin, dmax, p, progress, cancelled):
         opts["census_window"] = p["census_window"]
     C = cost_volume(L, R, dmin, dmax, p["cost"], p["window"], progress=progress,
                     cancelled=cancelled, **opts)
-    U = np.minimum(C * np.float32(_COST_SCALE[p["cost"]]), np.float32(p["data_trunc"]))
-    del C
+    # scaled and truncated in place: one (H, W, D) volume, not three at the peak
+    U = np.multiply(C, np.float32(_COST_SCALE[p["cost"]]), out=C)
+    np.minimum(U, np.float32(p["data_trunc"]), out=U)
     wr, wd = contrast_weights(L, p["contrast"], p["contrast_sigma"])
     return U, wr, wd
 
@@ -602,6 +604,11 @@ def match(left, right, min_disparity, max_disparity, algorithm="expansion", para
     p = defaults(PARAMS, **(params or {}))
     L, R, dmin, dmax = prepare(left, right, min_disparity, max_disparity, p)
     two = bool(p["lr_check"])
+    # each view solved holds its data costs twice (pixel-major and label-major)
+    check_allocation("graph-cut data costs", (2 if two else 1, 2, L.shape[0], L.shape[1],
+                                              dmax - dmin + 1), 4,
+                     "use a smaller image or a narrower disparity range" +
+                     (", or lr_check=false" if two else ""))
     terms = _energy_terms(L, R, dmin, dmax, p, subrange(progress, 0, 0.1 if two else 0.2),
                           cancelled)
     extras = {}

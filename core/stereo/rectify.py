@@ -90,7 +90,8 @@ def rectification(cam_left, cam_right):
     c1, c2 = cam_left.center, cam_right.center
     base = c2 - c1
     b = float(np.linalg.norm(base))
-    if b <= 0:
+    # relative to the centres' magnitude: rounding leaves ~1e-16 m between equal centres
+    if b <= 1e-9 * max(1.0, float(np.linalg.norm(c1)), float(np.linalg.norm(c2))):
         raise InputError("the two cameras have the same centre; a stereo pair needs a baseline")
     x = base / b
     z_mean = cam_left.R[2] + cam_right.R[2]

@@ -206,3 +206,16 @@ def compact(vertices, faces, keep_vertices):
     remap = -np.ones(len(vertices), dtype=np.int64)
     remap[kept] = np.arange(len(kept))
     return remap[f], kept
+
+
+def rgb_image(image, camera, what, dtype=np.float64):
+    """``image`` as an (H, W, 3) array of ``dtype`` (a grey (H, W) image repeated on the three
+    channels), checked against ``camera``'s size; ``what`` names it in the error
+    (e.g. ``"tsdf_fuse: colour image 2"``)."""
+    im = np.asarray(image, dtype=dtype)
+    if im.ndim == 2:
+        im = np.repeat(im[:, :, None], 3, axis=2)
+    if im.shape != (camera.height, camera.width, 3):
+        raise InputError(f"{what} has shape {im.shape}, camera {camera.name!r} is "
+                         f"{camera.height}x{camera.width}")
+    return im

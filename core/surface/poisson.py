@@ -35,67 +35,50 @@ from ._common import as_normals, as_points, compact, vertex_normals
 
 
 # --- grid kernels ---------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True, inline="always")
+def _corner(c, i0, j0, k0, fx, fy, fz, shape):
+    """Corner ``c`` (0..7) of the grid cell at (i0, j0, k0): its index (i, j, k), its
+    trilinear weight for fractional offsets (fx, fy, fz), and whether it lies in a grid of
+    ``shape``."""
+    di, dj, dk = c >> 2, (c >> 1) & 1, c & 1
+    i, j, k = i0 + di, j0 + dj, k0 + dk
+    inside = 0 <= i < shape[0] and 0 <= j < shape[1] and 0 <= k < shape[2]
+    b = (fx if di else 1.0 - fx) * (fy if dj else 1.0 - fy) * (fz if dk else 1.0 - fz)
+    return i, j, k, b, inside
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell(g, p):
+    """Cell (i0, j0, k0) holding grid point ``g[p]`` and the fractional offsets in it."""
+    x, y, z = g[p, 0], g[p, 1], g[p, 2]
+    i0 = int(np.floor(x))
+    j0 = int(np.floor(y))
+    k0 = int(np.floor(z))
+    return i0, j0, k0, x - i0, y - j0, z - k0
+
+
 @numba.njit(cache=True, nogil=True)
 def _splat(grid, g, values, squared=False):
     """Trilinear splat of ``values`` at grid coordinates ``g``; ``squared`` splats with the
     squared weights (for the screening term's diagonal)."""
-    nx, ny, nz = grid.shape
     for p in range(g.shape[0]):
-        x, y, z = g[p, 0], g[p, 1], g[p, 2]
-        i0 = int(np.floor(x))
-        j0 = int(np.floor(y))
-        k0 = int(np.floor(z))
-        fx = x - i0
-        fy = y - j0
-        fz = z - k0
-        for di in range(2):
-            i = i0 + di
-            if i < 0 or i >= nx:
-                continue
-            wx = fx if di else 1.0 - fx
-            for dj in range(2):
-                j = j0 + dj
-                if j < 0 or j >= ny:
-                    continue
-                wy = fy if dj else 1.0 - fy
-                for dk in range(2):
-                    k = k0 + dk
-                    if k < 0 or k >= nz:
-                        continue
-                    wz = fz if dk else 1.0 - fz
-                    b = wx * wy * wz
-                    grid[i, j, k] += (b * b if squared else b) * values[p]
+        i0, j0, k0, fx, fy, fz = _cell(g, p)
+        for c in range(8):
+            i, j, k, b, inside = _corner(c, i0, j0, k0, fx, fy, fz, grid.shape)
+            if inside:
+                grid[i, j, k] += (b * b if squared else b) * values[p]
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _sample(grid, g):
-    nx, ny, nz = grid.shape
     out = np.zeros(g.shape[0])
     for p in numba.prange(g.shape[0]):
-        x, y, z = g[p, 0], g[p, 1], g[p, 2]
-        i0 = int(np.floor(x))
-        j0 = int(np.floor(y))
-        k0 = int(np.floor(z))
-        fx = x - i0
-        fy = y - j0
-        fz = z - k0
+        i0, j0, k0, fx, fy, fz = _cell(g, p)
         acc = 0.0
-        for di in range(2):
-            i = i0 + di
-            if i < 0 or i >= nx:
-                continue
-            wx = fx if di else 1.0 - fx
-            for dj in range(2):
-                j = j0 + dj
-                if j < 0 or j >= ny:
-                    continue
-                wy = fy if dj else 1.0 - fy
-                for dk in range(2):
-                    k = k0 + dk
-                    if k < 0 or k >= nz:
-                        continue
-                    wz = fz if dk else 1.0 - fz
-                    acc += wx * wy * wz * grid[i, j, k]
+        for c in range(8):
+            i, j, k, b, inside = _corner(c, i0, j0, k0, fx, fy, fz, grid.shape)
+            if inside:
+                acc += b * grid[i, j, k]
         out[p] = acc
     return out
 
@@ -103,31 +86,18 @@ def _sample(grid, g):
 @numba.njit(cache=True, nogil=True)
 def _screen_add(u, out, g, w, alpha):
     """out += alpha * sum_p w_p b_p (b_p . u)."""
-    nx, ny, nz = u.shape
     for p in range(g.shape[0]):
-        x, y, z = g[p, 0], g[p, 1], g[p, 2]
-        i0 = int(np.floor(x))
-        j0 = int(np.floor(y))
-        k0 = int(np.floor(z))
-        fx = x - i0
-        fy = y - j0
-        fz = z - k0
+        i0, j0, k0, fx, fy, fz = _cell(g, p)
         acc = 0.0
         for c in range(8):
-            di, dj, dk = c >> 2, (c >> 1) & 1, c & 1
-            i, j, k = i0 + di, j0 + dj, k0 + dk
-            if i < 0 or i >= nx or j < 0 or j >= ny or k < 0 or k >= nz:
-                continue
-            b = (fx if di else 1 - fx) * (fy if dj else 1 - fy) * (fz if dk else 1 - fz)
-            acc += b * u[i, j, k]
+            i, j, k, b, inside = _corner(c, i0, j0, k0, fx, fy, fz, u.shape)
+            if inside:
+                acc += b * u[i, j, k]
         acc *= alpha * w[p]
         for c in range(8):
-            di, dj, dk = c >> 2, (c >> 1) & 1, c & 1
-            i, j, k = i0 + di, j0 + dj, k0 + dk
-            if i < 0 or i >= nx or j < 0 or j >= ny or k < 0 or k >= nz:
-                continue
-            b = (fx if di else 1 - fx) * (fy if dj else 1 - fy) * (fz if dk else 1 - fz)
-            out[i, j, k] += b * acc
+            i, j, k, b, inside = _corner(c, i0, j0, k0, fx, fy, fz, u.shape)
+            if inside:
+                out[i, j, k] += b * acc
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

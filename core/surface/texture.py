@@ -24,7 +24,7 @@ from ..errors import InputError
 from ..memory import check_allocation
 from ..progress import check_cancelled, report
 from ..results import Mesh
-from ._common import vertex_normals
+from ._common import rgb_image, vertex_normals
 
 
 def uv_atlas(mesh, resolution=1024, padding=2, progress=None):
@@ -334,12 +334,7 @@ def bake_texture(mesh, cameras, images, *, size=1024, masks=None, padding=4, ang
         check_cancelled(cancelled)
         if not isinstance(cam, Camera):
             raise InputError(f"bake_texture: camera {k} is not a core.camera.Camera")
-        im = np.asarray(img, dtype=np.float64)
-        if im.ndim == 2:
-            im = np.repeat(im[:, :, None], 3, axis=2)
-        if im.shape != (cam.height, cam.width, 3):
-            raise InputError(f"bake_texture: image {k} has shape {im.shape}, camera "
-                             f"{cam.name!r} is {cam.height}x{cam.width}")
+        im = rgb_image(img, cam, f"bake_texture: image {k}")
         if not np.all(np.isfinite(im)):
             raise InputError(f"bake_texture: image {k} contains NaN or inf")
         if masks is not None:

@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..memory import check_allocation
 from ..progress import check_cancelled, report
 from ..results import DepthMap, Mesh
-from ._common import as_normals, as_points, compact, vertex_normals
+from ._common import as_normals, as_points, compact, rgb_image, vertex_normals
 
 WEIGHTINGS = ("angle", "constant")
 
@@ -198,12 +198,7 @@ def _inputs(depth_maps, cameras, colors):
             depth = np.where(np.isinf(depth), np.nan, depth)
         depth = np.where(depth > 0, depth, np.nan)
         if col is not None:
-            col = np.asarray(col, dtype=np.float32)
-            if col.ndim == 2:
-                col = np.repeat(col[:, :, None], 3, axis=2)
-            if col.shape != (cam.height, cam.width, 3):
-                raise InputError(f"tsdf_fuse: colour image {n} has shape {col.shape}, expected "
-                                 f"({cam.height}, {cam.width}, 3)")
+            col = rgb_image(col, cam, f"tsdf_fuse: colour image {n}", dtype=np.float32)
         out.append((cam, depth, col))
     if not any(np.isfinite(d).any() for _, d, _ in out):
         raise InputError("tsdf_fuse: every depth map is empty (no finite positive depth)")

@@ -90,37 +90,67 @@ def test_structured_light_methods(structured):
 
 @pytest.fixture(scope="module")
 def laser(tmp_path_factory):
-    return _capture(tmp_path_factory, "laser_sheet", samples=16, steps=8, **RES)
+    # the rig's defaults (160x120, 40 steps, 1 point-sampled sample): about 5 s of rendering
+    return _capture(tmp_path_factory, "laser_sheet")
 
 
 def test_laser_capture_and_method(laser):
     cap, root = laser["capture"], laser["root"]
-    assert len(cap.frames) == 8 and all("plane" in f and "laser_origin" in f for f in cap.frames)
+    sweep = [f for f in cap.frames if f.get("pattern") != "flood"]
+    assert len(sweep) == 40 and all("plane" in f and "laser_origin" in f for f in sweep)
+    assert [f.get("pattern") for f in cap.frames[40:]] == ["flood"]
     assert set(reference_planes(cap)) == {"desk", "wall"}
     assert laser["moved"] == []  # the swept laser is back where the rig put it
-    # stripe centres lie where the sheet plane cuts the true surface
+    from scanlab.addon.rigs.laser_sheet import FLOOD_NODE
+    laser_obj = rigs.rig_lights(root)[0]
+    assert laser_obj.data.node_tree.nodes[FLOOD_NODE].inputs[1].default_value == 0.0
+    # stripe centres lie where the sheet plane cuts the true surface: located on the residual
+    # divided by the flood frame they are within a few hundredths of a pixel, while the
+    # sphere's noise texture pulls the plain residual's by tenths
     cam = cap.camera()
     P = cam.backproject(cap.gt(cam.name, "depth"))
     mask = cap.gt(cam.name, "mask")
-    stack = np.stack([cap.image(i, gray=True) for i in range(len(cap.frames))])
+    stack = np.stack([cap.image(i, gray=True) for i in range(40)])
     amb = stack.min(axis=0)
-    errs = []
-    for i, fr in enumerate(cap.frames):
-        pl = np.asarray(fr["plane"])
-        sd = P @ pl[:3] + pl[3]
-        uv, _ = stripe_centres(stack[i] - amb, 0.15, 0.01)
-        for u, v in uv:
-            y, x0 = int(v), int(np.floor(u))
-            for x in range(max(0, x0 - 2), min(cam.width - 1, x0 + 3)):
-                a, b = sd[y, x], sd[y, x + 1]
-                if mask[y, x] and mask[y, x + 1] and a * b <= 0 and a != b:
-                    errs.append(u - (x + a / (a - b)))
-                    break
-    errs = np.array(errs)
-    assert len(errs) > 40 and np.quantile(np.abs(errs), 0.9) < 0.6 and abs(np.median(errs)) < 0.2
+    flood = cap.image(40, gray=True) - amb
+    assert np.mean(flood[mask] > 0.05 * flood[mask].max()) > 0.6  # it lights what the laser sees
+
+    def centre_errors(albedo):
+        errs = []
+        for i, fr in enumerate(sweep):
+            pl = np.asarray(fr["plane"])
+            sd = P @ pl[:3] + pl[3]
+            uv, _ = stripe_centres(stack[i] - amb, 0.15, 0.01, estimator="gaussian",
+                                   albedo=albedo)
+            for u, v in uv:
+                y, x0 = int(v), int(np.floor(u))
+                for x in range(max(0, x0 - 2), min(cam.width - 1, x0 + 3)):
+                    a, b = sd[y, x], sd[y, x + 1]
+                    if mask[y, x] and mask[y, x + 1] and a * b <= 0 and a != b:
+                        errs.append(u - (x + a / (a - b)))
+                        break
+        return np.abs(np.array(errs))
+
+    errs, plain = centre_errors(flood), centre_errors(None)
+    # measured: 90 % within 0.08 px (median 0.015 px); without the flood 0.66 px
+    assert len(errs) > 1000 and np.quantile(errs, 0.9) < 0.12 and np.median(errs) < 0.03
+    assert np.quantile(plain, 0.9) > 3 * np.quantile(errs, 0.9)
+
+
+def test_laser_accuracy(laser):
+    """The issue's number at the rig's defaults: 90 % of the points within 0.1 % of the
+    diagonal (exact distance to the mesh). Measured 0.05 %, calibrated planes 0.05 %; without
+    the flood frame's albedo 0.6 % (the texture pulls the stripe centres)."""
+    cap = laser["capture"]
     m = registry.get("laser")
     pc = m.run(cap, m.resolve())
-    assert len(pc) > 50 and laser["rel"](pc.points) < 0.02
+    assert pc.extras["albedo"] == ["flood"] and len(pc) > 1200
+    assert laser["rel"](pc.points) < 0.001
+    cal = m.run(cap, m.resolve({"plane_source": "calibrate"}))
+    assert cal.extras["frames_skipped"] <= 5 and len(cal) > 1200
+    assert laser["rel"](cal.points) < 0.001
+    plain = m.run(cap, m.resolve({"albedo": "none"}))
+    assert laser["rel"](plain.points) > 3 * laser["rel"](pc.points)
 
 
 def test_tof(tmp_path_factory):
@@ -197,10 +227,10 @@ def test_laser_turntable_merge(tmp_path_factory):
     At this test's size (96x72, 40 steps, 4 positions) the merged cloud covers 84 % (one
     position: 25 %); the issue's 90 % is reached with 8 positions of 60 steps at 160x120
     (94 %, measured outside the tests: 480 frames)."""
-    t = _capture(tmp_path_factory, "laser_sheet", samples=8, steps=40, positions=4,
-                 resolution_x=96, resolution_y=72)
+    t = _capture(tmp_path_factory, "laser_sheet", steps=40, positions=4, resolution_x=96,
+                 resolution_y=72)
     cap = t["capture"]
-    assert len(cap.frames) == 160 and t["moved"] == []
+    assert len(cap.frames) == 4 * 41 and t["moved"] == []  # 40 steps and a flood each
     assert t["target_moved"] is False  # the object is back in its rest pose
     poses = {f["position"]: np.asarray(f["object_transform"]) for f in cap.frames}
     assert sorted(poses) == [0, 1, 2, 3] and np.allclose(poses[0], np.eye(4))

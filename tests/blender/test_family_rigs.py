@@ -5,25 +5,15 @@ import numpy as np
 import pytest
 
 from scanlab.core import registry
-from scanlab.core.capture import Capture
 from scanlab.core.metrics import surface_distances
 
-
-def _capture(tmp_path_factory, kind, asset, **settings):
-    from scanlab.addon import assets, rigs, scene
-    from scanlab.addon.capture import capture_rig
-    scene.reset_scene()
-    target = assets.build_asset(asset)
-    root = rigs.add_rig(kind, target, **settings)
-    out = tmp_path_factory.mktemp(kind) / "capture"
-    capture_rig(root, str(out))
-    return Capture.load(out)
+from .rig_capture import capture
 
 
 @pytest.fixture(scope="module")
 def ring_capture(tmp_path_factory):
-    return _capture(tmp_path_factory, "ring", "sphere", views=12, resolution_x=80,
-                    resolution_y=60, samples=1)
+    return capture(tmp_path_factory, "ring", "sphere", views=12, resolution_x=80,
+                   resolution_y=60, samples=1)
 
 
 def test_ring_has_a_mask_for_every_camera(ring_capture):
@@ -54,8 +44,8 @@ def test_visual_hull_contains_the_object_and_is_close_to_it(ring_capture):
 
 @pytest.fixture(scope="module")
 def dome_capture(tmp_path_factory):
-    return _capture(tmp_path_factory, "light_dome", "sphere", resolution_x=96, resolution_y=96,
-                    samples=1)
+    return capture(tmp_path_factory, "light_dome", "sphere", resolution_x=96, resolution_y=96,
+                   samples=1)
 
 
 def test_photometric_stereo_on_a_cycles_sphere(dome_capture):

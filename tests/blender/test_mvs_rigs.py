@@ -5,24 +5,14 @@ import numpy as np
 import pytest
 
 from scanlab.core import registry
-from scanlab.core.capture import Capture
 
-
-def _capture(tmp_path_factory, kind, asset, **settings):
-    from scanlab.addon import assets, rigs, scene
-    from scanlab.addon.capture import capture_rig
-    scene.reset_scene()
-    target = assets.build_asset(asset)
-    root = rigs.add_rig(kind, target, **settings)
-    out = tmp_path_factory.mktemp(kind) / "capture"
-    capture_rig(root, str(out))
-    return Capture.load(out)
+from .rig_capture import capture
 
 
 @pytest.fixture(scope="module")
 def array_capture(tmp_path_factory):
-    return _capture(tmp_path_factory, "stereo_array", "sphere", resolution_x=128,
-                    resolution_y=96, samples=4)
+    return capture(tmp_path_factory, "stereo_array", "sphere", resolution_x=128,
+                   resolution_y=96, samples=4)
 
 
 @pytest.fixture
@@ -87,8 +77,8 @@ def test_multibaseline_on_a_cycles_stereo_array(array_capture):
 
 def test_plane_sweep_fuses_a_cycles_ring(tmp_path_factory):
     from scanlab import api
-    cap = _capture(tmp_path_factory, "ring", "sphere", views=12, resolution_x=96,
-                   resolution_y=72, samples=4)
+    cap = capture(tmp_path_factory, "ring", "sphere", views=12, resolution_x=96,
+                  resolution_y=72, samples=4)
     m = registry.get("plane_sweep")
     res = m.run(cap, m.resolve({}))
     assert res.kind == "points" and len(res) > 1000

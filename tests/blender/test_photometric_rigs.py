@@ -6,18 +6,11 @@ import numpy as np
 import pytest
 
 from scanlab.core import registry
-from scanlab.core.capture import Capture
+from scanlab.core.metrics import worst_view_cosine
 from scanlab.core.photometric.lambertian import angular_error
 from scanlab.core.photometric.lights import dome_stack
 
-
-def _capture(tmp_path_factory, kind, target, **settings):
-    from scanlab.addon import rigs
-    from scanlab.addon.capture import capture_rig
-    root = rigs.add_rig(kind, target, **settings)
-    out = tmp_path_factory.mktemp(f"{kind}_{settings.get('material', 'asis')}") / "capture"
-    capture_rig(root, str(out))
-    return Capture.load(out)
+from .rig_capture import capture
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +30,7 @@ def dome_pair(tmp_path_factory):
 
     before = slots()
     settings = dict(resolution_x=64, resolution_y=64, samples=1, lights=4)
-    caps = {m: _capture(tmp_path_factory, "light_dome", target, material=m, **settings)
+    caps = {m: capture(tmp_path_factory, "light_dome", target, material=m, **settings)
             for m in ("diffuse", "glossy")}
     after_dome = slots()
     # the override of a target without material slots: a slot for the capture only
@@ -102,10 +95,8 @@ def test_shadow_handling_on_a_self_shadowing_object(tmp_path_factory):
     3 deg with the shadow trick (issue 7; measured 0.01 deg: Cycles is exactly Lambertian and
     a shadowed sample exactly 0), plain least squares at least twice as bad (7 deg), the
     robust discard in between."""
-    from scanlab.addon import assets, scene
-    scene.reset_scene()
-    cap = _capture(tmp_path_factory, "light_dome", assets.build_asset("suzanne"),
-                   resolution_x=128, resolution_y=128, samples=1, material="diffuse")
+    cap = capture(tmp_path_factory, "light_dome", "suzanne", resolution_x=128,
+                  resolution_y=128, samples=1, material="diffuse")
     cam = cap.camera()
     truth, mask = cap.gt(cam.name, "normals"), cap.gt(cam.name, "mask")
     err = {w: np.nanmean(angular_error(_run("photometric_stereo", cap, weighting=w).normals,
@@ -119,11 +110,8 @@ def test_shadow_handling_on_a_self_shadowing_object(tmp_path_factory):
 def glossy_dome(tmp_path_factory):
     """Suzanne as ``material=glossy`` under the default 12-sun dome, orthographic, with the
     chrome, diffuse and same-material reference spheres, 200 px."""
-    from scanlab.addon import assets, scene
-    scene.reset_scene()
-    target = assets.build_asset("suzanne")
-    return _capture(tmp_path_factory, "light_dome", target, resolution_x=200, resolution_y=200,
-                    samples=1, material="glossy", orthographic=True, reference_spheres=True)
+    return capture(tmp_path_factory, "light_dome", "suzanne", resolution_x=200, resolution_y=200,
+                   samples=1, material="glossy", orthographic=True, reference_spheres=True)
 
 
 def _run(name, cap, **overrides):
@@ -158,8 +146,8 @@ def helmholtz_capture(tmp_path_factory):
     scene.reset_scene()
     target = assets.build_asset("sphere")
     world = bpy.context.scene.world
-    cap = _capture(tmp_path_factory, "helmholtz", target, resolution_x=96, resolution_y=96,
-                   samples=1, pairs=3, material="glossy")
+    cap = capture(tmp_path_factory, "helmholtz", target, resolution_x=96, resolution_y=96,
+                  samples=1, pairs=3, material="glossy")
     return cap, world, bpy.context.scene.world, target.material_slots[0].material.name
 
 
@@ -191,11 +179,7 @@ def test_helmholtz_stereo_on_the_glossy_sphere(helmholtz_capture):
     cam = cap.camera()
     gd, gn, mask = cap.gt(cam.name, "depth"), cap.gt(cam.name, "normals"), \
         cap.gt(cam.name, "mask")
-    pts = cam.backproject(gd)
-    vis = np.full(mask.shape, np.inf)
-    for c in cap.cameras:
-        v = c.center - pts
-        vis = np.minimum(vis, np.sum(v / np.linalg.norm(v, axis=-1, keepdims=True) * gn, -1))
+    vis = worst_view_cosine(cam.backproject(gd), gn, [c.center for c in cap.cameras])
     seen = mask & (vis > 0.2)
     near, far = r.extras["depth_range"]
     err_n = angular_error(r.normals, gn, mask)
@@ -220,6 +204,29 @@ def sphere_normal_map():
     n = cap.gt(cam.name, "normals")
     return NormalMap(n, cam, albedo=np.where(mask, 0.7, 0.0).astype(np.float32), mask=mask,
                      depth=cap.gt(cam.name, "depth"))
+
+
+def _render_under_sun(sc, camera, light_dir, path):
+    """Render ``sc`` with Cycles from ``camera`` (a core Camera, imported) under a sun of
+    strength 3 and angle 0 shining towards the origin from unit direction ``light_dir``: no
+    world, no bounces, 1 sample, a 0.01 px pixel filter, so a Lambertian pixel is exactly
+    albedo * 3 / pi * max(0, n . l). Returns the red channel (H, W) of the EXR at ``path``."""
+    import bpy
+    from scanlab.addon import importers, rigs
+    from scanlab.addon.capture import read_exr_rgb
+    sc.camera = importers.import_camera(camera)
+    sc.render.resolution_x, sc.render.resolution_y = camera.width, camera.height
+    sc.world = None
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy, sun.data.angle = 3.0, 0.0
+    sun.matrix_world = rigs.look_matrix(light_dir * 10, [0.0, 0.0, 0.0])
+    sc.collection.objects.link(sun)
+    sc.cycles.samples, sc.cycles.max_bounces, sc.cycles.filter_width = 1, 0, 0.01
+    sc.cycles.use_denoising = False
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    sc.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    return read_exr_rgb(str(path))[..., 0]
 
 
 def _pixels(img):
@@ -267,28 +274,13 @@ def test_tangent_plane_renders_like_the_object(sphere_normal_map, tmp_path):
     camera under a sun: a pixel is albedo * E / pi * max(0, n . l) of the true normal n,
     within 1 % of the peak where n is within 41 deg of the view (n . v > 0.75; beyond that
     Cycles bends a shading normal tilted far from the plane's, ensure_valid_reflection)."""
-    import bpy
-    from scanlab.addon import importers, rigs, scene
-    from scanlab.addon.capture import read_exr_rgb
+    from scanlab.addon import importers, scene
     sc = scene.reset_scene()
     nm = sphere_normal_map
     plane = importers.import_normal_plane(nm, "plane")
-    cam_obj = importers.import_camera(nm.camera)
-    sc.camera = cam_obj
-    sc.render.resolution_x, sc.render.resolution_y = nm.camera.width, nm.camera.height
-    sc.world = None
     light_dir = np.array([0.3, -0.4, 0.866])
     light_dir /= np.linalg.norm(light_dir)
-    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.matrix_world = rigs.look_matrix(light_dir * 10, [0.0, 0.0, 0.0])
-    sc.collection.objects.link(sun)
-    sc.cycles.samples, sc.cycles.max_bounces, sc.cycles.filter_width = 1, 0, 0.01
-    sc.cycles.use_denoising = False
-    sc.render.image_settings.file_format = "OPEN_EXR"
-    sc.render.filepath = str(tmp_path / "plane.exr")
-    bpy.ops.render.render(write_still=True)
-    img = read_exr_rgb(str(tmp_path / "plane.exr"))[..., 0]
+    img = _render_under_sun(sc, nm.camera, light_dir, tmp_path / "plane.exr")
     expected = 0.7 * 3.0 / np.pi * np.clip(nm.normals @ light_dir, 0, None)
     pts = nm.camera.backproject(nm.depth)
     v = nm.camera.center - pts
@@ -307,8 +299,7 @@ def test_bake_onto_the_objects_own_uvs_renders_like_the_result(tmp_path):
     surface faces the camera (n_geo . v > 0.8; measured 0.2 %)."""
     import bmesh
     import bpy
-    from scanlab.addon import importers, rigs, scene
-    from scanlab.addon.capture import read_exr_rgb
+    from scanlab.addon import importers, scene
     from scanlab.core.camera import Camera, intrinsics, look_at
     from scanlab.core.photometric.synthetic import sphere_gbuffer
     from scanlab.core.results import NormalMap
@@ -338,21 +329,9 @@ def test_bake_onto_the_objects_own_uvs_renders_like_the_result(tmp_path):
     assert 0.2 < seen.mean() < 0.5 and image.packed_file is not None
     assert [s.material for s in ball.material_slots] == []  # the object itself is untouched
     ball.data.materials.append(material)
-    sc.camera = importers.import_camera(cam)
-    sc.render.resolution_x, sc.render.resolution_y = cam.width, cam.height
-    sc.world = None
     light = np.array([-0.4, -0.8, 0.45])
     light /= np.linalg.norm(light)
-    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-    sun.data.energy, sun.data.angle = 3.0, 0.0
-    sun.matrix_world = rigs.look_matrix(light * 10, [0.0, 0.0, 0.0])
-    sc.collection.objects.link(sun)
-    sc.cycles.samples, sc.cycles.max_bounces, sc.cycles.filter_width = 1, 0, 0.01
-    sc.cycles.use_denoising = False
-    sc.render.image_settings.file_format = "OPEN_EXR"
-    sc.render.filepath = str(tmp_path / "ball.exr")
-    bpy.ops.render.render(write_still=True)
-    img = read_exr_rgb(str(tmp_path / "ball.exr"))[..., 0]
+    img = _render_under_sun(sc, cam, light, tmp_path / "ball.exr")
     expected = 0.8 * 3.0 / np.pi * np.clip(turned @ light, 0, None)
     v = cam.center - cam.backproject(np.where(mask, depth, np.nan))
     facing = np.sum(v / np.linalg.norm(v, axis=-1, keepdims=True) * np.nan_to_num(n), -1)

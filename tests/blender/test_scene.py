@@ -92,6 +92,34 @@ def test_load_errors(empty_scene, tmp_path):
         load_object("teapot")
 
 
+def test_corrupt_files_are_refused_without_crashing_blender(empty_scene, tmp_path):
+    """Blender's PLY importer aborts the process on a count beyond int32 (std::out_of_range),
+    so the header is checked first; a broken .blend raised OSError."""
+    (tmp_path / "huge.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 99999999999\n"
+                                        b"property float x\nend_header\n")
+    with pytest.raises(ScanLabError, match="huge.ply: element vertex declares 99999999999"):
+        load_object(str(tmp_path / "huge.ply"))
+    (tmp_path / "broken.blend").write_bytes(b"BLENDER-v300 not really")
+    with pytest.raises(ScanLabError, match="Blender cannot read .*broken.blend"):
+        load_object(str(tmp_path / "broken.blend"), object_name="Cube")
+    (tmp_path / "broken.glb").write_bytes(b"glTF\x02\x00\x00\x00\xff\xff\xff\xff")
+    with pytest.raises(ScanLabError, match="broken.glb"):
+        load_object(str(tmp_path / "broken.glb"))
+    # a triangle primitive of 2 vertices without indices: Blender 5.0's importer segfaults
+    import json
+    (tmp_path / "two.bin").write_bytes(np.zeros(6, "<f4").tobytes())
+    (tmp_path / "two.gltf").write_text(json.dumps({
+        "asset": {"version": "2.0"}, "buffers": [{"uri": "two.bin", "byteLength": 24}],
+        "bufferViews": [{"buffer": 0, "byteLength": 24}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 2, "type": "VEC3",
+                       "min": [0, 0, 0], "max": [0, 0, 0]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}]}))
+    with pytest.raises(ScanLabError, match=r"two.gltf: meshes\[0\].primitives\[0\] is a "
+                                           "triangle primitive with 2 vertices"):
+        load_object(str(tmp_path / "two.gltf"))
+
+
 def test_several_meshes_in_one_file_are_joined(empty_scene, tmp_path):
     path = tmp_path / "two.obj"
     path.write_text("o a\n" + TRI_OBJ + "o b\nv 5 0 0\nv 6 0 0\nv 5 1 0\nf 4 5 6\n")

@@ -141,6 +141,31 @@ def test_stripe_centres_subpixel():
     assert np.abs(uv[:, 1] - truth).max() < 0.02
 
 
+def test_stripe_centres_albedo():
+    """A point-sampled Gaussian stripe (sigma 0.6 px, as the laser_sheet rig renders it) on a
+    texture whose albedo changes by up to 4x from pixel to pixel: located on the residual
+    divided by the albedo, the Gaussian fit is exact; on the residual it is pulled by tenths
+    of a pixel. A stripe cut on one side gives no Gaussian centre."""
+    rng = np.random.default_rng(3)
+    H, W = 200, 48
+    truth = 20.0 + rng.random(H) * 4.0
+    x = np.arange(W)[None, :]
+    albedo = (0.2 + 0.8 * rng.random((H, W))).astype(np.float32)
+    img = (albedo * np.exp(-0.5 * ((x - truth[:, None]) / 0.6) ** 2)).astype(np.float32)
+    uv, _ = stripe_centres(img, 0.05, 0.0, estimator="gaussian", albedo=albedo)
+    assert len(uv) == H and np.abs(uv[:, 0] - truth).max() < 1e-3
+    plain, _ = stripe_centres(img, 0.05, 0.0, estimator="gaussian")
+    assert np.quantile(np.abs(plain[:, 0] - truth[plain[:, 1].astype(int)]), 0.9) > 0.1
+    cut = img.copy()
+    cut[:, 22:] = 0.0  # e.g. the silhouette: nothing lit right of column 21
+    uv, _ = stripe_centres(cut, 0.05, 0.0, estimator="gaussian", albedo=albedo)
+    whole = np.rint(truth) <= 20  # the peak and both its neighbours are left
+    assert np.array_equal(uv[:, 1], np.nonzero(whole)[0])
+    assert np.abs(uv[:, 0] - truth[whole]).max() < 1e-3
+    with pytest.raises(InputError, match="albedo"):
+        stripe_centres(img, albedo=albedo[:, :10])
+
+
 @pytest.fixture(scope="module")
 def laser_capture():
     return syn.laser_capture()

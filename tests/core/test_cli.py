@@ -138,3 +138,106 @@ def test_methods_reference_in_docs_is_current():
     from scanlab.cli import methods_markdown
     doc = pathlib.Path(__file__).resolve().parents[2] / "docs" / "methods.md"
     assert doc.read_text() == methods_markdown()
+
+
+def test_evaluate_does_not_replace_an_error_image_without_force(tmp_path):
+    gt = np.full((6, 8), 3.0, np.float32)
+    write_pfm(tmp_path / "gt.pfm", gt)
+    write_pfm(tmp_path / "est.pfm", gt + 0.5)
+    (tmp_path / "est_error.png").write_bytes(b"mine")
+    ev = run("evaluate", str(tmp_path / "est.pfm"), str(tmp_path / "gt.pfm"))
+    assert ev.returncode == 2 and "est_error.png already exists" in ev.stderr
+    assert (tmp_path / "est_error.png").read_bytes() == b"mine"
+    ev = run("evaluate", str(tmp_path / "est.pfm"), str(tmp_path / "gt.pfm"), "--force")
+    assert ev.returncode == 0, ev.stderr
+    from scanlab.core.io.images import read_image
+    assert read_image(tmp_path / "est_error.png").shape == (6, 8, 3)
+
+
+def _stereo_capture_folder(folder):
+    """The synthetic stereo capture of test_stereo_synth, written as a capture folder."""
+    from scanlab.core.capture import CaptureWriter
+    from .test_stereo_synth import capture
+    cap = capture(width=64, height=48, focal=80.0)
+    with CaptureWriter(folder, rig=cap.rig, rig_params=cap.rig_params) as w:
+        for cam in cap.cameras:
+            w.add_camera(cam)
+        for i, fr in enumerate(cap.frames):
+            w.add_frame(fr["camera"], cap.image(i), name=fr["camera"])
+        lo, hi = cap.bounds
+        w.set_object("plane", lo, hi)
+    return folder
+
+
+# A reconstruction that takes long: the method's work is replaced by a sleep after it has
+# written into the temporary output folder, so Ctrl-C lands inside the atomic folder.
+_SLOW_RECONSTRUCT = """
+import os, sys, time
+from scanlab import api, cli
+def slow(cap, m, values, folder, *a, **k):
+    open(os.path.join(folder, "half-written.ply"), "w").write("ply")
+    print("working", flush=True)
+    time.sleep(120)
+api._run_and_save = slow
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_ctrl_c_during_reconstruct_leaves_the_previous_state(tmp_path, existing):
+    import signal
+    cap = _stereo_capture_folder(tmp_path / "cap")
+    out = tmp_path / "out"
+    if existing:
+        done = run("reconstruct", str(cap), "--method", "ssd", "--out", str(out))
+        assert done.returncode == 0, done.stderr
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+    args = ["reconstruct", str(cap), "--method", "ssd", "--out", str(out)] + \
+        (["--force"] if existing else [])
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_RECONSTRUCT] + args,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "working"
+    partial = [p for p in tmp_path.iterdir() if p.name.startswith(".out.partial-")]
+    assert len(partial) == 1 and (partial[0] / "half-written.ply").exists()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted; no partial output was left" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["cap", "out"] if existing else ["cap"])
+    if existing:
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_run_finishing_second_does_not_replace_the_first(tmp_path):
+    """Two runs on one --out without --force: the one that ends second is refused and the
+    first one's output stays (it used to be moved aside and deleted)."""
+    from scanlab.core.errors import ScanLabError
+    from scanlab.core.io.atomic import atomic_folder
+    final = tmp_path / "out"
+    with pytest.raises(ScanLabError, match="created by another run while this one worked"):
+        with atomic_folder(final) as slow:
+            (tmp_path / "slow.txt").write_text("")
+            with atomic_folder(final) as fast:
+                with open(os.path.join(fast, "result.txt"), "w") as f:
+                    f.write("first")
+            with open(os.path.join(slow, "result.txt"), "w") as f:
+                f.write("second")
+    assert (final / "result.txt").read_text() == "first"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "slow.txt"]
+
+
+def test_a_crashed_runs_temporary_folder_is_removed_by_the_next_run(tmp_path):
+    """A process killed hard (SIGKILL, a crash inside Blender) cannot clean up; the next run on
+    the same output removes its temporary folder. A live process's and another machine's stay."""
+    from scanlab.core.io.atomic import _host, atomic_folder
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f".out.partial-{_host()}-{dead}-abc"
+    live = tmp_path / f".out.partial-{_host()}-{os.getpid()}-def"
+    other = tmp_path / f".out.partial-elsewhere-{dead}-ghi"
+    for d in (stale, live, other):
+        d.mkdir()
+    with atomic_folder(tmp_path / "out") as tmp:
+        assert os.path.basename(tmp).startswith(f".out.partial-{_host()}-{os.getpid()}-")
+    assert not stale.exists() and live.exists() and other.exists()
+    assert (tmp_path / "out").is_dir()

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 from scanlab.core import registry
-from scanlab.core.errors import ScanLabError
+from scanlab.core.camera import Camera
+from scanlab.core.capture import Capture
+from scanlab.core.errors import InputError, MemoryLimitError, ScanLabError
 from scanlab.core.results import CameraSet, DepthMap, Mesh, NormalMap, PointCloud, VoxelGrid
 
 from .test_stereo_synth import capture as stereo_capture
@@ -37,8 +39,9 @@ FACTORIES = {
     .lambertian_sphere(size=32, n_lights=6),
     "helmholtz": lambda: __import__("scanlab.core.photometric.synthetic", fromlist=["x"])
     .helmholtz_scene(size=32),
+    # 16 frames 22.5 deg apart: enough tracks that the solvers run (8 frames gave one track)
     "orbit": lambda: __import__("scanlab.core.sfm.synthetic", fromlist=["x"])
-    .render_orbit_capture(frames=8, width=96, height=72, focal_px=160.0),
+    .render_orbit_capture(frames=16, width=128, height=96, focal_px=200.0, seed=3),
     "structured_light": lambda: _active("structured_light_capture"),
     "laser_sheet": lambda: _active("laser_capture", steps=8),
     "shadow": lambda: _active("shadow_capture", steps=12),
@@ -99,3 +102,164 @@ def test_degenerate_images_get_a_result_or_a_scanlab_error(name, rig, how):
         return
     assert isinstance(result, (CameraSet, DepthMap, Mesh, NormalMap, PointCloud, VoxelGrid)), \
         type(result)
+
+
+def test_the_orbit_capture_reaches_the_solvers():
+    """The orbit factory must give the SfM methods tracks to solve, or the degenerate-image
+    cases above only ever test the "too few tracks" message."""
+    method = registry.get("bundle_adjustment")
+    result = method.run(base_capture("orbit"), method.resolve({}))
+    assert result.extras["metrics"]["frames_placed"] >= 8
+
+
+# --- memory: every method that allocates a volume refuses it beyond the limit -----------------
+
+#: Methods that allocate a volume (cost volume, voxel grid, data-cost volume of graph cuts,
+#: SSSD, plane sweep, Helmholtz costs) and so check it first. The others stream (box-window
+#: stereo, spacetime: row chunks) or hold only image-sized arrays.
+VOLUME_METHODS = ("dp", "variational", "gc_expansion", "gc_swap", "multibaseline", "plane_sweep",
+                  "visual_hull", "voxel_coloring", "space_carving", "helmholtz")
+#: Methods that allocate more than the images but check nothing yet (see the issue #11 audit).
+UNCHECKED = ("pmvs",)
+
+
+def _rig_of(name):
+    return next(r for r in registry.get(name).rigs if r in FACTORIES)
+
+
+@pytest.mark.parametrize("name", VOLUME_METHODS)
+def test_volume_methods_refuse_beyond_the_memory_limit(name, monkeypatch):
+    method = registry.get(name)
+    cap = base_capture(_rig_of(name))
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.001")  # 1 KB: every volume is over it
+    with pytest.raises(MemoryLimitError) as err:
+        method.run(cap, method.resolve({}))
+    msg = str(err.value)
+    # the size it needs, the limit, and what to change
+    assert "needs" in msg and "over the limit of 1.0 KB" in msg and \
+        "raise SCANLAB_MEMORY_LIMIT_MB" in msg, msg
+    assert any(w in msg for w in ("lower", "smaller", "fewer", "narrower")), msg
+
+
+def test_every_method_is_classified_for_memory():
+    """A new method is either listed as allocating a checked volume, as unchecked, or runs
+    under a 1 KB limit (it streams); see test_streaming_methods_need_no_volume."""
+    named = set(VOLUME_METHODS) | set(UNCHECKED) | set(STREAMING)
+    missing = sorted(m.name for m in registry.methods() if m.rigs and m.name not in named)
+    assert not missing, f"classify {missing} in VOLUME_METHODS, UNCHECKED or STREAMING"
+
+
+STREAMING = ("ssd", "sad", "ncc", "census", "coarse_to_fine", "gray_code", "phase_shift",
+             "laser", "shadow_scan", "tof", "spacetime_stereo", "photometric_stereo",
+             "chrome_sphere", "integrate", "example_based", "factorization",
+             "bundle_adjustment")
+
+
+@pytest.mark.parametrize("name", STREAMING)
+def test_streaming_methods_need_no_volume(name, monkeypatch):
+    method = registry.get(name)
+    cap = base_capture(_rig_of(name))
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.001")
+    try:
+        method.run(cap, method.resolve({}))
+    except MemoryLimitError as err:
+        pytest.fail(f"{name} checks a volume: move it to VOLUME_METHODS ({err})")
+    except ScanLabError:
+        pass  # e.g. the light dome capture has no chrome sphere: not a memory question
+
+
+# --- degenerate geometry: zero baseline, a single view, a static camera ------------------------
+
+def _stereo_methods():
+    return [m.name for m in registry.methods() if "stereo" in m.rigs]
+
+
+@pytest.mark.parametrize("name", _stereo_methods())
+def test_zero_baseline_stereo_is_refused(name):
+    from .test_stereo_synth import capture as stereo_capture
+    cap = stereo_capture(width=64, height=48, focal=80.0, baseline=0.0)
+    method = registry.get(name)
+    with pytest.raises(InputError, match="same centre; a stereo pair needs a baseline"):
+        method.run(cap, method.resolve({}))
+
+
+def _with_cameras_at_the_first(cap):
+    """A copy of ``cap`` whose cameras (all but the first) sit at the first camera's centre."""
+    out = copy.copy(cap)
+    out._cache = {}
+    first = cap.cameras[0]
+    out.cameras = [first] + [Camera(c.name, c.width, c.height, c.K, c.R,
+                                    -c.R @ first.center, c.model) for c in cap.cameras[1:]]
+    return out
+
+
+@pytest.mark.parametrize("name, rig, match", [
+    ("gray_code", "structured_light", "zero baseline"),
+    ("phase_shift", "structured_light", "zero baseline"),
+    ("multibaseline", "stereo_array", "not along its x axis"),
+    ("spacetime_stereo", "spacetime", "baseline"),
+])
+def test_zero_baseline_active_and_array_rigs_are_refused(name, rig, match):
+    cap = base_capture(rig)
+    if cap.projector is not None and name != "spacetime_stereo":
+        cam = cap.cameras[0]
+        cap = copy.copy(cap)
+        cap._cache = {}
+        cap.projector = dict(cap.projector, R=cam.R.tolist(), t=cam.t.tolist())
+    else:
+        cap = _with_cameras_at_the_first(cap)
+    method = registry.get(name)
+    with pytest.raises(InputError, match=match):
+        method.run(cap, method.resolve({}))
+
+
+def _single_view(cap):
+    cam = cap.cameras[0]
+    return Capture(cap.rig, [cam], [f for f in cap.frames if f["camera"] == cam.name],
+                   lights=cap.lights, projector=cap.projector,
+                   ground_truth={k: v for k, v in cap.ground_truth.items() if k == cam.name},
+                   object=cap.object, rig_params=cap.rig_params, meta=cap.meta,
+                   arrays=cap._arrays)
+
+
+def _multi_view_methods():
+    for m in registry.methods():
+        rig = next((r for r in m.rigs if r in FACTORIES), None)
+        if rig is not None and rig not in ("light_dome",) and \
+                rig not in ("structured_light", "laser_sheet", "shadow", "tof"):
+            yield m.name, rig
+
+
+@pytest.mark.parametrize("name, rig", list(_multi_view_methods()))
+def test_a_single_view_is_refused(name, rig):
+    cap = base_capture(rig)
+    assert len(cap.cameras) >= 2
+    method = registry.get(name)
+    with pytest.raises(ScanLabError, match=r"needs|has no camera|reciprocal|looks within"):
+        method.run(_single_view(cap), method.resolve({}))
+
+
+@pytest.mark.parametrize("name", ["factorization", "bundle_adjustment"])
+def test_a_static_camera_is_refused(name):
+    """Every frame the same image (no motion, so no baseline): degenerate tracks."""
+    cap = base_capture("orbit")
+    still = copy.copy(cap)
+    still._cache = {}
+    first = cap.frames[0]["image"]
+    still._arrays = {fr["image"]: cap._arrays[first] for fr in cap.frames}
+    method = registry.get(name)
+    with pytest.raises(InputError):
+        method.run(still, method.resolve({}))
+
+
+def test_a_lone_voxel_still_gets_a_mesh():
+    """The blurred occupancy of one voxel stays under the 0.5 level; it is contoured unblurred
+    (marching cubes raised ValueError before)."""
+    from scanlab.core.multiview.mesh import grid_mesh
+    from scanlab.core.results import VoxelGrid
+    occ = np.zeros((5, 5, 5), bool)
+    occ[2, 3, 1] = True
+    mesh = grid_mesh(VoxelGrid(occ, np.array([1.0, 2.0, 3.0]), 0.1))
+    centre = np.array([1.0, 2.0, 3.0]) + 0.1 * np.array([2, 3, 1])
+    np.testing.assert_allclose(mesh.vertices.min(axis=0), centre - 0.05, atol=1e-9)
+    np.testing.assert_allclose(mesh.vertices.max(axis=0), centre + 0.05, atol=1e-9)

@@ -9,6 +9,7 @@ import pytest
 from scanlab.core import registry
 from scanlab.core.capture import Capture, CaptureWriter
 from scanlab.core.errors import CaptureError, InputError, ScanLabError
+from scanlab.core.metrics import worst_view_cosine
 from scanlab.core.photometric import synthetic as S
 from scanlab.core.photometric.calibration import calibrate_lights
 from scanlab.core.photometric.helmholtz import helmholtz_stereo, reciprocal_pairs
@@ -211,12 +212,7 @@ def test_helmholtz_glossy_bumpy_sphere():
     r = run("helmholtz", cap)
     cam = cap.camera()
     gd, gn, m = cap.gt(cam.name, "depth"), cap.gt(cam.name, "normals"), cap.gt(cam.name, "mask")
-    pts = cam.backproject(gd)
-    vis = np.full(m.shape, np.inf)
-    for c in cap.cameras:
-        v = c.center - pts
-        v /= np.linalg.norm(v, axis=-1, keepdims=True)
-        vis = np.minimum(vis, np.sum(v * gn, axis=-1))
+    vis = worst_view_cosine(cam.backproject(gd), gn, [c.center for c in cap.cameras])
     seen = m & (vis > 0.2)
     near, far = r.extras["depth_range"]
     err_n = angular_error(r.normals, gn, m)

@@ -17,6 +17,21 @@ def scans():
     return pts, nrm, ia, ib, diagonal(pts)
 
 
+@pytest.fixture(scope="module")
+def noisy_scans():
+    """Two scans of the object sampled independently (no shared points), 0.05 % noise each:
+    target A, source B (not yet moved) and the diagonal."""
+    pts, nrm = bumpy_object(40000)
+    pts2, nrm2 = bumpy_object(37000)
+    diag = diagonal(pts)
+    rng = np.random.default_rng(3)
+    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
+    B = pts2[scan_of(pts2, nrm2, [0.7, 0.7, 0.3])]
+    A = A + rng.normal(scale=5e-4 * diag, size=A.shape)
+    B = B + rng.normal(scale=5e-4 * diag, size=B.shape)
+    return A, B, diag
+
+
 def _misalignment(diag, deg=10.0, frac=0.05):
     axis = np.array([0.3, -0.5, 0.8])
     axis /= np.linalg.norm(axis)
@@ -40,16 +55,8 @@ def test_point_to_plane_from_10deg_5pct(scans):
     assert 0.3 < res.fitness <= 1.0
 
 
-def test_point_to_plane_noisy_independent_sampling():
-    # two scans sampled independently (no shared points) with 0.05 % noise
-    pts, nrm = bumpy_object(40000)
-    pts2, nrm2 = bumpy_object(37000)
-    diag = diagonal(pts)
-    rng = np.random.default_rng(3)
-    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
-    B = pts2[scan_of(pts2, nrm2, [0.7, 0.7, 0.3])]
-    A = A + rng.normal(scale=5e-4 * diag, size=A.shape)
-    B = B + rng.normal(scale=5e-4 * diag, size=B.shape)
+def test_point_to_plane_noisy_independent_sampling(noisy_scans):
+    A, B, diag = noisy_scans
     M = _misalignment(diag)
     res = icp(transform_points(M, B), A)
     E = res.transform @ M
@@ -79,15 +86,8 @@ def test_point_to_point_plain_nearest_samples_does_not_get_there(scans):
     assert rotation_angle_deg((res.transform @ M)[:3, :3]) > 1.0
 
 
-def test_point_to_point_noisy_independent_sampling():
-    pts, nrm = bumpy_object(40000)
-    pts2, nrm2 = bumpy_object(37000)
-    diag = diagonal(pts)
-    rng = np.random.default_rng(3)
-    A = pts[scan_of(pts, nrm, [1.0, 0.0, 0.3])]
-    B = pts2[scan_of(pts2, nrm2, [0.7, 0.7, 0.3])]
-    A = A + rng.normal(scale=5e-4 * diag, size=A.shape)
-    B = B + rng.normal(scale=5e-4 * diag, size=B.shape)
+def test_point_to_point_noisy_independent_sampling(noisy_scans):
+    A, B, diag = noisy_scans
     M = _misalignment(diag)
     res = icp(transform_points(M, B), A, method="point_to_point")
     E = res.transform @ M

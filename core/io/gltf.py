@@ -1,0 +1,81 @@
+"""A check of glTF files before Blender's importer reads them.
+
+Blender 5.0's glTF importer crashes the process (SIGSEGV) on a triangle primitive without
+indices that has fewer than 3 vertices. This module reads only the JSON part of a ``.gltf`` /
+``.glb`` and refuses that case; everything else is left to the importer, which reports its
+own errors.
+"""
+
+import json
+import os
+import struct
+
+from ..errors import FileFormatError
+
+_TRIANGLE_MODES = (4, 5, 6)  # TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN
+_MAX_JSON_BYTES = 64 * 1024 * 1024
+
+
+def _json_part(path):
+    try:
+        with open(path, "rb") as f:
+            head = f.read(20)
+            if head[:4] != b"glTF":
+                f.seek(0)
+                return f.read(_MAX_JSON_BYTES + 1)
+            if len(head) < 20 or head[16:20] != b"JSON":
+                raise FileFormatError(f"{path}: a .glb must start with its JSON chunk")
+            (length,) = struct.unpack("<I", head[12:16])
+            if length > _MAX_JSON_BYTES:
+                raise FileFormatError(f"{path}: the glTF JSON chunk declares {length} bytes, "
+                                      "which is not plausible")
+            return f.read(length)
+    except OSError as err:
+        raise FileFormatError(f"cannot read glTF {path}: {err.strerror}") from None
+
+
+def check_gltf(path):
+    """Refuse a glTF that would crash Blender's importer.
+
+    Parameters
+    ----------
+    path : str or path
+        A ``.gltf`` (JSON) or ``.glb`` (binary) file.
+
+    Raises
+    ------
+    FileFormatError
+        The JSON cannot be parsed, or a triangle primitive without indices has fewer than 3
+        vertices (the message names the mesh and the primitive).
+    """
+    path = os.fspath(path)
+    data = _json_part(path)
+    if len(data) > _MAX_JSON_BYTES:
+        raise FileFormatError(f"{path}: the glTF JSON is larger than 64 MB")
+    try:
+        doc = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise FileFormatError(f"{path} is not a glTF file (its JSON does not parse: {err})") \
+            from None
+    if not isinstance(doc, dict):
+        raise FileFormatError(f"{path}: the glTF JSON must be an object")
+    accessors = doc.get("accessors")
+    meshes = doc.get("meshes")
+    if not isinstance(accessors, list) or not isinstance(meshes, list):
+        return  # nothing the importer would build a mesh from; it reports its own errors
+    for i, mesh in enumerate(meshes):
+        prims = mesh.get("primitives") if isinstance(mesh, dict) else None
+        for j, prim in enumerate(prims if isinstance(prims, list) else []):
+            if not isinstance(prim, dict) or "indices" in prim or \
+                    prim.get("mode", 4) not in _TRIANGLE_MODES:
+                continue
+            attrs = prim.get("attributes")
+            k = attrs.get("POSITION") if isinstance(attrs, dict) else None
+            if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(accessors):
+                continue
+            count = accessors[k].get("count") if isinstance(accessors[k], dict) else None
+            if isinstance(count, int) and count < 3:
+                raise FileFormatError(
+                    f"{path}: meshes[{i}].primitives[{j}] is a triangle primitive with "
+                    f"{count} vertices and no indices, which crashes Blender's glTF importer; "
+                    "remove it or export the mesh again")
