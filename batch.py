@@ -3,9 +3,12 @@
 A plan (TOML) lists objects, rigs and methods; every (object, rig) pair is one capture task and
 every method run on a capture is one task that depends on it. ScanLab has no scheduler of its
 own: the tasks run on Dask distributed, by default on an embedded ``LocalCluster`` (one worker
-process per core, one thread each: every worker process imports ``bpy`` itself, so each one is
-its own Blender; numba gets ``cores // workers`` threads per worker through
-``NUMBA_NUM_THREADS``), or with ``scheduler="tcp://host:8786"`` on an existing cluster.
+process per core, one task at a time each: every worker process imports ``bpy`` itself, so each
+one is its own Blender; Cycles and numba get ``cores // workers`` threads per worker through
+``SCANLAB_WORKER_THREADS`` and ``NUMBA_NUM_THREADS``, so that the workers do not ask for more
+threads than there are cores, and Dask's own profiler and monitors sample rarely), or with
+``scheduler="tcp://host:8786"`` on an existing cluster (start its workers with ``--nthreads 1``;
+set the two variables in their environment to the same effect).
 
 The plan::
 
@@ -347,12 +350,12 @@ def _output_state(folder, expected_hash):
     return "foreign", meta
 
 
-def _write_meta(folder, kind, hash_, inputs, files, seconds, cpu_seconds):
+def _write_meta(folder, kind, hash_, inputs, files, seconds, cpu_seconds, **extra):
     from .core.io.atomic import atomic_write_bytes
     meta = {"format": FORMAT, "kind": kind, "hash": hash_, "inputs": inputs, "files": files,
             "seconds": round(seconds, 3), "cpu_s": round(cpu_seconds, 3),
             "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "host": socket.gethostname(), "pid": os.getpid()}  # which worker wrote it
+            "host": socket.gethostname(), "pid": os.getpid(), **extra}  # which worker wrote it
     atomic_write_bytes(os.path.join(folder, META_FILE),
                        json.dumps(meta, indent=1, default=str).encode("utf-8"))
 
@@ -394,11 +397,12 @@ def _fix_render_threads():
     ``api.capture`` starts from a new empty file each time, so the setting goes in a persistent
     ``load_post`` handler (installed once per process) rather than on the current scene."""
     import bpy
+    value = os.environ.get(THREADS_ENV, "0")
     try:
-        threads = int(os.environ.get(THREADS_ENV, "0"))
+        threads = int(value)
     except ValueError:
         raise InputError(f"{THREADS_ENV} must be a whole number of render threads, got "
-                         f"{os.environ[THREADS_ENV]!r}; unset it to render on every core") from None
+                         f"{value!r}; unset it to render on every core") from None
     if threads <= 0 or any(getattr(h, "__name__", "") == "_scanlab_worker_threads"
                            for h in bpy.app.handlers.load_post):
         return
@@ -444,6 +448,8 @@ def capture_task(task, out, force=False):
                             object_name=task["object_name"], settings=task["settings"],
                             overwrite=True)
                 seconds = time.perf_counter() - t0
+                import bpy
+                render_threads = bpy.context.scene.render.threads  # what Cycles used
                 from .core.capture import Capture
                 cap = Capture.load(tmp)
                 frames = cap.frames_of(cap.camera().name) or range(len(cap.frames))
@@ -452,7 +458,8 @@ def capture_task(task, out, force=False):
                 inputs = {k: task[k] for k in ("spec", "object_name", "kind", "settings")}
                 _write_meta(tmp, "capture", task["hash"], inputs,
                             [f for f in _walk_files(tmp) if f != META_FILE], seconds,
-                            time.process_time() - cpu0)
+                            time.process_time() - cpu0,
+                            render_threads=render_threads)
         return dict(info, status="done", seconds=round(seconds, 3))
     except Exception as err:  # reported in the summary; the rest of the plan goes on
         return dict(info, error=_error_text(err))
@@ -620,6 +627,13 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
                                 or workers < 0):
         raise InputError(f"--workers must be 0 (no Dask, one after another) or a positive number "
                          f"of worker processes, got {workers!r}")
+    if workers != 0:
+        try:
+            import distributed  # noqa: F401  (before any folder is made)
+        except ImportError:
+            raise InputError("scanlab batch runs its tasks on Dask, which is not installed here: "
+                             "pip install 'scanlab[batch]' (dask and distributed), or pass "
+                             "--workers 0 to run the plan in this process") from None
     out = os.path.abspath(os.fspath(out))
     os.makedirs(out, exist_ok=True)
     captures, runs = plan["captures"], plan["runs"]

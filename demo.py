@@ -302,10 +302,11 @@ RIG_SECTIONS = [
      "two elevations (20 and 70 degrees, so the inside is seen); voxel methods.",
      ("visual_hull", "voxel_coloring", "space_carving")),
     ("ring", DEMO_ASSET, {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
-     "Multi-view stereo: plane sweep", "24 cameras on a ring at 30 degrees around the demo "
-     "object; a plane sweep per camera (best half of the views), the depth maps fused into one "
-     "oriented point cloud. (pmvs is not run here: on rendered objects its expansion does not "
-     "converge yet.)", ("plane_sweep",)),
+     "Multi-view stereo: plane sweep and patches", "24 cameras on a ring at 30 degrees around "
+     "the demo object; a plane sweep per camera (best half of the views), the depth maps fused "
+     "into one oriented point cloud; Furukawa-Ponce patches (pmvs) grown from matched features "
+     "into the empty image cells. One ring does not see the object's underside.",
+     ("plane_sweep", "pmvs")),
     ("stereo_array", DEMO_ASSET, {"cameras": 5, "resolution_x": 200, "resolution_y": 150,
                                   "samples": 8},
      "Multi-view stereo: multi-baseline", "Five parallel cameras on a line with equal "

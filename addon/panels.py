@@ -154,6 +154,7 @@ class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):
         if method.result == "voxels":
             _grid_memory(layout, context, method, s)
         layout.prop(s, "result_dir", text="")
+        layout.prop(s, "overwrite_result")
         if method.result == "depth":
             layout.prop(s, "import_as", expand=True)
         if method.result in ("depth", "points", "voxels", "mesh"):

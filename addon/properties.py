@@ -78,7 +78,12 @@ def make_settings_group(params_cls):
                                        description="Reconstruction method")
         result_dir: bpy.props.StringProperty(
             name="Result folder", subtype="DIR_PATH", default="//scanlab/result",
-            description="Folder the reconstruction result is saved to ('' = do not save)")
+            description="Folder the reconstruction results are saved to, one sub-folder "
+                        "per method ('' = do not save)")
+        overwrite_result: bpy.props.BoolProperty(
+            name="Overwrite", default=False,
+            description="Replace the method's earlier result folder; off, a new result goes "
+                        "to <method>_2, _3 ... and the earlier one stays")
         import_as: bpy.props.EnumProperty(
             name="Import as", default="SURFACE",
             items=(("SURFACE", "Surface", "depth maps as a mesh that does not bridge depth jumps"),

@@ -7,12 +7,22 @@ The plan: 3 objects (sphere, cup, suzanne) x 2 stereo rigs (parallel, toed-in) x
   them (``api.scan`` per object, rig and method: a capture each; no scene.blend);
 - ``tasks``: ``scanlab batch --workers 0``: the plan's 6 captures and 24 runs in one process,
   one after another (each capture shared by its 4 methods; Cycles and numba on every core);
-- ``dask``: ``scanlab batch --workers 2``: the same tasks on the embedded LocalCluster.
+- ``dask``: ``scanlab batch --workers 2``: the same tasks on the embedded LocalCluster (each
+  worker renders and runs numba on one thread).
+
+Every arm starts from a fresh interpreter, so each pays its own start-up (the dask arm: the
+cluster, and Blender and the numba cache loaded in each worker); numba's cache is warm for all
+(an untimed run first). Order dask, tasks, scans, tasks, dask, so that a drift of the load hits
+each side alike.
 
 Issue 12's target: ``dask`` at most 0.65x the sequential wall time. Each time is printed with
-the load average and the CPU seconds of the process tree (``os.wait4`` of the child): on a
-shared machine wall times follow the CPU share the scheduler grants, the CPU seconds do not.
-Order dask, tasks, scans, tasks, dask, so that a drift of the load hits each side alike.
+the load average and the CPU seconds of the process tree (``os.wait4`` of the child). Wall
+times show the parallel gain only when the machine grants the run both cores: the kernel shares
+the CPUs between sessions (autogroups) first, so on a machine where other sessions keep the
+cores busy every arm gets the same slice whatever its number of threads and the wall ratio
+becomes the CPU ratio. Hence the printed ``cores`` (CPU / wall) of each arm, and a bound that
+holds whatever the load: on an idle 2-core machine the sequential run takes at most its CPU
+seconds and the dask run at least half of its own, so ``dask / tasks >= CPU_dask / (2 CPU_tasks)``.
 
 Run: ``NUMBA_CACHE_DIR=.cache/numba .venv/bin/python -m bench batch``.
 """
@@ -71,7 +81,8 @@ def _plan(path, objects, **size):
 
 
 def _timed(cmd):
-    """Wall and CPU seconds (user + system, the child and its reaped children) of ``cmd``."""
+    """Wall and CPU seconds (user + system, the child and its reaped children) of ``cmd``, and
+    the 1-minute load average at its start."""
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT,
@@ -115,6 +126,7 @@ def main(width=320, height=240, samples=16):
         label = {"dask": "batch, LocalCluster of 2 workers", "tasks": "batch --workers 0",
                  "scans": "24 x api.scan, one after another"}
         times = {k: [] for k in label}
+        cpus = {k: [] for k in label}
         for i, side in enumerate(("dask", "tasks", "scans", "tasks", "dask")):
             out = os.path.join(work, f"out{i}")
             if side == "scans":
@@ -122,13 +134,23 @@ def main(width=320, height=240, samples=16):
             else:
                 wall, cpu, load = _batch(plan, out, 2 if side == "dask" else 0)
             times[side].append(wall)
-            print(f"  {label[side]:<34} {wall:7.1f} s wall, {cpu:6.1f} s CPU   "
-                  f"(load average {load:.1f} at start)", flush=True)
+            cpus[side].append(cpu)
+            print(f"  {label[side]:<34} {wall:7.1f} s wall, {cpu:6.1f} s CPU, {cpu / wall:4.2f} "
+                  f"cores   (load average {load:.1f} at start)", flush=True)
             shutil.rmtree(out, ignore_errors=True)
         mean = {k: sum(v) / len(v) for k, v in times.items()}
-        print(f"  dask / scans one after another: {mean['dask'] / mean['scans']:.2f}x; "
-              f"dask / the same tasks one after another: {mean['dask'] / mean['tasks']:.2f}x "
+        cpu = {k: sum(v) / len(v) for k, v in cpus.items()}
+        print(f"  wall: dask / scans one after another {mean['dask'] / mean['scans']:.2f}x; "
+              f"dask / the same tasks one after another {mean['dask'] / mean['tasks']:.2f}x "
               f"(target <= 0.65x)")
+        print(f"  CPU seconds: dask / tasks {cpu['dask'] / cpu['tasks']:.2f}x, dask / scans "
+              f"{cpu['dask'] / cpu['scans']:.2f}x; so on an idle {os.cpu_count()}-core machine "
+              f"dask / tasks >= {cpu['dask'] / (os.cpu_count() * cpu['tasks']):.2f}x and "
+              f"dask / scans >= {cpu['dask'] / (os.cpu_count() * cpu['scans']):.2f}x")
+        granted = min(c / w for k in times for c, w in zip(cpus[k], times[k]))
+        if granted < 1.5:
+            print(f"  note: some arm ran on {granted:.2f} cores on average: other sessions held "
+                  "the CPUs, so these wall times measure CPU cost more than the parallel gain")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

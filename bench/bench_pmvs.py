@@ -7,10 +7,17 @@ on the same capture. Run: ``NUMBA_CACHE_DIR=.cache/numba .venv/bin/python bench/
 (or ``make bench BENCH=pmvs``). Accuracy is the distance within which 90 % of the points lie
 from 500 000 samples of the true surface (Middlebury style), as a fraction of the bounding-box
 diagonal; completeness the share of those samples within 1 % of the diagonal of a point.
+
+With the ``bpy`` module installed it then runs the Cycles cases (rendered here, not timed):
+Suzanne on two rings of 12 cameras (35 and -25 degrees, so the underside is seen) at 320x240,
+16 samples, and the demo object (Suzanne on a textured ground plane) on the default ring of 24
+at 30 degrees, 160x120, 8 and 16 samples (the ring cannot see what rests on the plane).
 """
 
 import os
+import shutil
 import sys
+import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
@@ -80,6 +87,46 @@ def main():
         r = accuracy_completeness(_points(out), surf, diag)
         print(f"  {name:13s} {wall:7.1f} s [cpu {cpu:.1f} s]  {r['points']} points; accuracy "
               f"{100 * r['accuracy_rel']:.3f} %, completeness {100 * r['completeness']:.1f} %")
+    _cycles()
+
+
+#: (asset, rig settings, resolution, samples) of the Cycles cases.
+CYCLES_CASES = (
+    ("suzanne", {"views": 12, "rings": 2, "elevation_deg": 35.0, "second_elevation_deg": -25.0},
+     (320, 240), 16),
+    ("demo", {"views": 24}, (160, 120), 8),
+    ("demo", {"views": 24}, (160, 120), 16),
+)
+
+
+def _cycles():
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        print("  (no bpy module: the Cycles cases are skipped)")
+        return
+    from scanlab import api
+    from scanlab.core.capture import Capture
+    tmp = tempfile.mkdtemp(prefix="bench_pmvs_")
+    try:
+        for i, (asset, settings, (w, h), samples) in enumerate(CYCLES_CASES):
+            folder = os.path.join(tmp, f"capture{i}")
+            api.capture(asset, rig="ring", out=folder, resolution=(w, h), samples=samples,
+                        settings=settings)
+            cap = Capture.load(folder)
+            res, wall, cpu = _timed("pmvs", cap)
+            st = res.extras["stats"]
+            r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal)
+            rings = settings.get("rings", 1)
+            print(f"Cycles {asset}, {len(cap.cameras)} views ({rings} ring{'s' * (rings > 1)}) "
+                  f"of {w}x{h}, {samples} samples (load {os.getloadavg()[0]:.1f})")
+            print(f"  pmvs          {wall:7.1f} s [cpu {cpu:.1f} s]  {st['patches']} patches, "
+                  f"{st['patches_per_second']:.0f} patches/s; accuracy "
+                  f"{100 * r['accuracy_rel']:.3f} %, completeness {100 * r['completeness']:.1f} %;"
+                  f" peak {max(it['expanded'] for it in st['iterations'])} patches for "
+                  f"{st['silhouette_cells']} cells in the silhouettes")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -151,7 +151,8 @@ register_rig("laser_sheet", "one camera and a laser sheet (a point light emittin
     Param("pixel_filter", float, 0.01, "Cycles pixel filter width for the laser frames "
           "(pixels): 0.01 samples each pixel at its centre, noise-free at 1 sample; Blender's "
           "default 1.5 (Blackman-Harris) integrates over the pixel but needs 16 or more samples "
-          "and then locates the stripe about 1.5x worse", min=0.01, max=10.0),
+          "and then the points lie 2.4x farther off (0.12 % of the diagonal against 0.05 % "
+          "at the defaults)", min=0.01, max=10.0),
     Param("laser_strength", float, 1000.0, "laser (point light) power (W; only the sheet "
           "is lit)", min=0.0, max=1e9),
     Param("reference_planes", bool, True, "add a desk under and a wall behind the object (the "

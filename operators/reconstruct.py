@@ -5,6 +5,8 @@ one property per parameter name that all methods use with the same type (so head
 write ``bpy.ops.scanlab.reconstruct(method="ssd", window=7)``), and ``params`` ("NAME=VALUE ...")
 for anything else. Values come from the panel (``scene.scanlab.params``), then the properties
 that were set explicitly, then ``params``.
+The result is saved atomically into ``<result folder>/<method>/``; an existing one is kept
+(the new result goes to ``<method>_2``, ``_3`` ...) unless ``overwrite`` is on.
 Headless it blocks; from the UI the method runs in a worker thread (its numba kernels release
 the GIL) while a modal timer shows progress; Esc cancels. Blender data is touched only on the
 main thread (loading the capture, importing the result).
@@ -24,8 +26,8 @@ from ..core.errors import CancelledError, ScanLabError
 from .common import (abspath, claim_long_job, parse_assignments, refused_while_busy,
                      release_long_job, report_error, status)
 
-_FIXED = ("method", "capture_dir", "result_dir", "params", "use_panel_params", "import_result",
-          "import_as", "fuse", "texture", "texture_size", "fuse_params")
+_FIXED = ("method", "capture_dir", "result_dir", "overwrite", "params", "use_panel_params",
+          "import_result", "import_as", "fuse", "texture", "texture_size", "fuse_params")
 
 
 def shared_params():
@@ -51,6 +53,60 @@ def save_result(result, folder):
     main = "result.ply" if "result.ply" in files or \
         os.path.isfile(os.path.join(folder, "result.ply")) else (files[0] if files else "")
     return os.path.join(folder, main) if main else folder
+
+
+def result_folder(root, method_name, overwrite=False):
+    """The folder a reconstruction by ``method_name`` is saved to under ``root``.
+
+    Parameters
+    ----------
+    root : str
+        The result folder (absolute path).
+    method_name : str
+        Registry name of the method.
+    overwrite : bool
+        Replace ``root/<method>`` if it exists.
+
+    Returns
+    -------
+    folder : str
+        ``root/<method>``, or, when that exists and ``overwrite`` is off, the first free
+        ``root/<method>_2``, ``_3``, ... (an earlier result is never lost).
+    taken : str or None
+        The existing ``root/<method>`` that was kept, None when ``folder`` is that one.
+    """
+    first = os.path.join(root, method_name)
+    if overwrite or not os.path.lexists(first):
+        return first, None
+    n = 2
+    while os.path.lexists(f"{first}_{n}"):
+        n += 1
+    return f"{first}_{n}", first
+
+
+def save_atomically(result, folder, fused=None, overwrite=False):
+    """Write ``result`` (and the fused / textured mesh) into ``folder`` in one step.
+
+    The files go to a temporary folder beside ``folder`` that replaces it at the end
+    (``core.io.atomic.atomic_folder``), so an exception or Ctrl-C while writing leaves any
+    earlier ``folder`` as it was and no partial folder behind.
+
+    Returns
+    -------
+    str
+        The main file written (``folder/result.ply`` for most results).
+    """
+    from ..core.io.atomic import atomic_folder
+    try:
+        with atomic_folder(folder, overwrite=overwrite, what="result folder") as tmp:
+            main = save_result(result, tmp)
+            if fused is not None:
+                from ..core.surface import write_textured
+                write_textured(tmp, fused[0], fused[1])
+    except OSError as err:  # a read-only or full disk is the user's to fix, not a crash
+        raise ScanLabError(f"cannot save the result into {folder}: {err}; choose another "
+                           "result folder (or '' in the panel not to save)") from err
+    return os.path.normpath(os.path.join(folder, os.path.relpath(main, tmp)))
 
 
 def _metrics(result, capture):
@@ -126,12 +182,12 @@ class _Base:
     def _finish_import(self, context, method, capture, params, result, seconds, fused=None):
         s = context.scene.scanlab
         out = self.result_dir if self.result_dir else s.result_dir
-        saved = ""
+        # as the capture operator: the panel's Overwrite goes with the panel's folder
+        overwrite = self.overwrite or (not self.result_dir and s.overwrite_result)
+        saved, folder, kept = "", "", None
         if out and out != "NONE":
-            saved = save_result(result, abspath(out))
-            if fused is not None:
-                from ..core.surface import write_textured
-                write_textured(abspath(out), fused[0], fused[1])
+            folder, kept = result_folder(abspath(out), method.name, overwrite)
+            saved = save_atomically(result, folder, fused, overwrite)
         metrics = _metrics(result, capture)
         meta = {"scanlab_method": method.name, "scanlab_capture": capture.root or "",
                 "scanlab_params": json.dumps(params, default=str),
@@ -150,7 +206,7 @@ class _Base:
                 obj = importers.import_result(shown, f"{method.name} result", capture=capture,
                                               metadata=meta)
             item = s.results.add()
-            item.object_name, item.method, item.folder = obj.name, method.name, saved
+            item.object_name, item.method, item.folder = obj.name, method.name, folder
             surf = metrics.get("surface", {})
             item.summary = (f"acc {surf['accuracy_rel'] * 100:.2f} % diag, "
                             f"{surf['within_1pct'] * 100:.0f} % within 1 %"
@@ -159,7 +215,9 @@ class _Base:
         s.status = f"{method.name}: {seconds:.1f} s"
         self.report({"INFO"}, f"{method.name} finished in {seconds:.1f} s"
                     + (f", imported {obj.name!r}" if obj else "")
-                    + (f", saved {saved}" if saved else ""))
+                    + (f", saved {saved}" if saved else "")
+                    + (f" ({kept} holds an earlier result and stays; turn on Overwrite to "
+                       "replace it)" if kept else ""))
         return {"FINISHED"}
 
     def execute(self, context):
@@ -262,7 +320,12 @@ def make_operator():
             name="Capture", subtype="DIR_PATH", description="Capture folder ('' = the panel's)"),
         "result_dir": bpy.props.StringProperty(
             name="Result folder", subtype="DIR_PATH",
-            description="Where to save the result ('' = the panel's, NONE = do not save)"),
+            description="Where to save the result, in a sub-folder named after the method "
+                        "('' = the panel's, NONE = do not save)"),
+        "overwrite": bpy.props.BoolProperty(
+            name="Overwrite", default=False,
+            description="Replace the method's existing result folder; off, the result goes "
+                        "to the next free <method>_2, _3 ... beside it"),
         "params": bpy.props.StringProperty(
             name="Parameters", description="Method parameters as NAME=VALUE pairs"),
         "use_panel_params": bpy.props.BoolProperty(

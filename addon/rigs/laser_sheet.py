@@ -23,7 +23,7 @@ then the same at every sample, so ``samples = 1`` renders the stripe exactly (th
 light's ambient stays noisy, but with Cycles' fixed seed it is the same noise in every frame
 and the method subtracts it). Blender's default 1.5 px Blackman-Harris filter at 16 samples
 gives each pixel a fixed pattern of sub-pixel sample positions, which moves the stripe centres
-by about 0.1 px (0.13 % of the diagonal against 0.08 % at 160x120, 40 steps).
+(90 % of the points within 0.12 % of the diagonal against 0.05 % at 160x120, 40 steps).
 """
 
 import math
@@ -157,6 +157,8 @@ def prepare(root, scene, state, settings):
     _active.direct_only(scene, state)
     state.set(scene.cycles, "filter_width", float(settings["pixel_filter"]))
     # two lights (the laser, the dim world): the light tree only costs time (15 % of a 1-sample
-    # frame); the laser's direct light is exact either way
+    # frame); without it Cycles drops light samples under light_sampling_threshold at random,
+    # which zeroes the stripe's dim flanks on dark texture: 0 keeps them (no slower)
     if hasattr(scene.cycles, "use_light_tree"):
         state.set(scene.cycles, "use_light_tree", False)
+    state.set(scene.cycles, "light_sampling_threshold", 0.0)

@@ -49,11 +49,12 @@ PARAMS = (
           "that the sheet lights each pixel in several frames), the ambient image (ambient: "
           "needs a well-lit room), or none; auto: flood when the capture has one, else none",
           choices=("auto", "flood", "sweep", "ambient", "none")),
-    Param("width_tolerance", float, 1.4, "drop stripe centres whose width across the stripe "
-          "is more than this factor off the frame's median width: a grazing view, an occluding "
-          "edge or a fold of the surface under the stripe's two or three pixels bends its "
-          "profile, and its centre is then not where the sheet is (0 = keep all)",
-          min=0.0, max=100.0),
+    Param("width_tolerance", float, 0.0, "drop stripe centres whose width across the stripe "
+          "is more than this factor off the frame's median width (1 or less = keep all): a "
+          "grazing view, an occluding edge or a fold of the surface under the stripe's two or "
+          "three pixels bends its profile and moves its centre; 1.4 drops about a third of the "
+          "points and the rest lie closer (Suzanne at 160x120: 0.13 % -> 0.08 % of the "
+          "diagonal)", min=0.0, max=100.0),
     Param("direction", str, "auto", "search the stripe along rows or columns (auto: across "
           "the sheet's image line)", choices=("auto", "rows", "columns")),
     Param("plane_source", str, "rig", "sheet planes: the rig's (rig) or calibrated per frame "
@@ -338,9 +339,9 @@ def _sweep_points(capture, cam, idx, params, mask, refs, diag, cancelled, progre
                                       params["estimator"], along, albedo=albedo,
                                       return_width=True)
         tol = params["width_tolerance"]
-        if tol > 0 and len(uv):
+        if tol > 1.0 and len(uv):
             ratio = width / np.median(width)
-            uv = uv[(ratio <= max(tol, 1.0)) & (ratio >= 1.0 / max(tol, 1.0))]
+            uv = uv[(ratio <= tol) & (ratio >= 1.0 / tol)]
         report(progress, (done + n + 1) / total, f"stripe {done + n + 1}/{total}")
         if len(uv) == 0:
             continue

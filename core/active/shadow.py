@@ -297,6 +297,13 @@ def shadow_planes(capture, cam, ts, params):
                                "planes=two_planes to work without it")
         lamp = np.asarray(lamps[0]["position"], np.float64)
     diag = capture.diagonal or 1.0
+    if lamp is not None and np.linalg.norm(lamp - cam.center) <= 1e-6 * diag:
+        # every plane through the lamp contains each ray it would cut: nothing to intersect
+        raise InputError(f"planes=lamp: the lamp {lamps[0].get('name', '')!r} is at the "
+                         f"camera {cam.name!r} centre {np.round(cam.center, 6).tolist()}: its "
+                         "shadow planes pass through the camera, so no pixel can be "
+                         "triangulated; move the lamp away from the camera or use "
+                         "planes=two_planes")
     T = int(np.nanmax(ts)) + 2 if np.isfinite(ts).any() else 0
     planes = np.full((max(T, 1), 4), np.nan)
     vs, us = np.nonzero(band)

@@ -34,7 +34,7 @@ _GRID = (
     Param("mesh", bool, False, "also build a coloured marching-cubes mesh (extras['mesh'])"),
 )
 
-def _photo(threshold, min_views, sub_points=0):
+def _photo(threshold, min_views, sub_points=0, trim=0.25):
     return (
         Param("threshold", float, threshold, "photo-consistency: largest standard deviation "
               "over the cameras of a voxel's colour for it to stay, as a fraction of its mean "
@@ -43,14 +43,15 @@ def _photo(threshold, min_views, sub_points=0):
               "are judged (more resist carving on thin evidence)", min=1, max=1000),
         Param("use_silhouettes", bool, True, "also reject voxels that project outside a "
               "silhouette (and ignore background pixels)"),
-        Param("best_match", bool, True, "judge each camera by its footprint pixel closest to "
-              "the common colour (tolerates where in a voxel the surface passes)"),
+        Param("best_match", bool, True, "with sub_points=0: judge each camera by its "
+              "footprint pixel closest to the common colour (tolerates where in a voxel the "
+              "surface passes)"),
         Param("shading_invariant", bool, False, "compare brightness-normalised colours "
               "(robust at edges between differently lit faces, and to lights that turn with "
               "a turntable)"),
         Param("relative", bool, True, "threshold as a fraction of the voxel's brightness "
               "(one threshold for lit faces and shadows, whatever the exposure)"),
-        Param("trim", float, 0.25, "share of a voxel's cameras left out of its colour test as "
+        Param("trim", float, trim, "share of a voxel's cameras left out of its colour test as "
               "outliers, the farthest from the mean first (mixed pixels, grazing views, render "
               "noise)", min=0.0, max=0.75),
         Param("max_shading_ratio", float, 3.0, "with shading_invariant: a voxel whose "
@@ -88,8 +89,9 @@ register(Method(
 register(Method(
     name="space_carving", family="multiview", rigs=RIGS, result="voxels", label="Space carving",
     summary="Kutulakos-Seitz space carving by multi-pass plane sweeps in the six principal "
-            "directions from the visual hull: the photo hull; cameras anywhere",
-    params=_GRID + _photo(0.08, 5, 3) + (
+            "directions from the visual hull, each pass closed by a check with every camera "
+            "that sees a voxel: the photo hull; cameras anywhere",
+    params=_GRID + _photo(0.065, 5, 3, 0.4) + (
         Param("max_passes", int, 20, "passes of six sweeps at most (stops earlier when a pass "
               "carves nothing)", min=1, max=100),
         Param("min_angle_deg", float, 10.0, "a camera judges a sweep plane only once it lies "

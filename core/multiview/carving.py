@@ -16,6 +16,19 @@ projects onto surface points far from the one it stands for, and on a rendered c
 alone carved a tenth of its outer wall. Sweeps repeat until a whole pass carves nothing (or
 ``max_passes``); what remains is the photo hull, contained in the visual hull it started from.
 
+Each pass ends with Kutulakos and Seitz's combined check (``combined``): every surface voxel is
+judged once more with all the cameras that see it, whichever side they lie on, visibility
+from z-buffers of the current shape. On the Cycles cup the sweeps alone leave a layer on the
+cavity floor that the high cameras on one side cannot tell from the floor.
+
+With ``sub_points`` (the default, 3) a voxel is judged at 27 points spread through it, each
+camera's colour the bilinear sample at a point's projection, and the most consistent point
+counts: every camera must agree on one 3-D point, but the surface may pass anywhere through
+the voxel. Without the pixel quantisation of footprint colours, the spread of the colours of
+a point on the cup's outer wall drops from 0.09 to 0.03 of its brightness (median), which
+allows a threshold of 0.065 (with the farthest 40 % of the cameras left out) where footprints
+needed 0.23.
+
 A wrongly carved surface voxel exposes the voxel behind it, which the cameras see at the
 wrong depth and so carve as well: errors cascade. ``min_views`` above 2 damps the cascade,
 since the voxels at the bottom of a narrow hole are seen by few cameras.
@@ -211,10 +224,10 @@ def _carve_combined(views, occ, origin, vs, cams, threshold, min_views, use_silh
 COMBINED_TOLERANCE = 1.0
 
 
-def carve_space(views, occ, origin, voxel_size, threshold=0.23, min_views=3,
+def carve_space(views, occ, origin, voxel_size, threshold=0.065, min_views=5,
                 use_silhouettes=True, max_passes=20, min_angle_deg=10.0, best_match=True,
-                chroma=False, max_ratio=3.0, max_view_angle_deg=60.0, relative=True, trim=0.25,
-                combined=True, sub_points=0, progress=None, cancelled=None):
+                chroma=False, max_ratio=3.0, max_view_angle_deg=60.0, relative=True, trim=0.4,
+                combined=True, sub_points=3, progress=None, cancelled=None):
     """Carve a voxel grid down to its photo hull, in place.
 
     Parameters

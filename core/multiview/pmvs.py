@@ -29,6 +29,7 @@ The result is an oriented, coloured :class:`core.results.PointCloud` (one point 
 colour from its reference image) with per-point ``score`` (mean NCC) and ``views``.
 """
 
+import itertools
 import math
 import time
 
@@ -40,7 +41,7 @@ from ..registry import Method, Param, register
 from ..results import PointCloud
 from ..stereo.triangulate import triangulate_midpoint
 from . import pmvs_kernels as K
-from .pmvs_features import detect_features
+from .pmvs_features import DOG, HARRIS, detect_features
 from .views import load_views
 
 #: Most triangulated matches kept per feature (nearest first).
@@ -165,8 +166,10 @@ def _seeds(views, features, params, bounds, patches, occ, progress, cancelled):
         fa, X = fa[sel], np.ascontiguousarray(X[sel])
         cand_start = np.searchsorted(fa, np.arange(len(fu) + 1)).astype(np.int64)
         own = np.arange(start[I], start[I + 1])
-        for r in range(int(params["features_per_block"])):
-            slot = own[rank[own] == r].astype(np.int64)
+        # one batch per rank and feature type: a batch's features lie in distinct blocks, so
+        # no two of them take the same cell (the batches after it see its cells taken)
+        for r, kd in itertools.product(range(int(params["features_per_block"])), (HARRIS, DOG)):
+            slot = own[(rank[own] == r) & (kind[own] == kd)].astype(np.int64)
             if len(slot) == 0:
                 continue
             S = len(slot)

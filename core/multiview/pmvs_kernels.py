@@ -3,8 +3,9 @@
 A patch p is a small square tangent to the surface: centre ``c`` (3,), unit normal ``n`` (3,)
 facing its reference camera ``r``, and a visibility row ``vis`` (n_views,) uint8 with 1 for
 the images where it is geometrically visible (in the image, in the silhouette, seen less
-than ``max_angle`` off its normal) and 2 for those among them that are also photo-consistent
-(the paper's V(p) and V*(p)). Patches live in flat arrays (``centers`` (P, 3), ``normals``
+than ``max_angle`` off its normal, for an expanded patch also not hidden by a patch made
+before it) and 2 for those among them that are also photo-consistent (the paper's V(p) and
+V*(p)). Patches live in flat arrays (``centers`` (P, 3), ``normals``
 (P, 3), ``ref`` (P,), ``vis`` (P, n), ``score`` (P,) ...), so every kernel here runs over many
 patches at once.
 
@@ -266,6 +267,19 @@ def _nelder_mead(simplex, fv, iters, views, nv, O, D, A, dc, lam0, step, n0, e1,
 
 
 @numba.njit(inline="always", **_JIT)
+def _near_planes(X0, X1, X2, N0, N1, N2, foot_x, centers_p, normals_p, foot_p, q, rho_px):
+    """The paper's neighbour test between the patch (X, N) of ``foot_x`` metres per pixel and
+    patch q: both centres within 2 rho of the other's plane, rho being ``rho_px`` pixel
+    footprints."""
+    d0 = X0 - centers_p[q, 0]
+    d1 = X1 - centers_p[q, 1]
+    d2 = X2 - centers_p[q, 2]
+    a = abs(d0 * N0 + d1 * N1 + d2 * N2)
+    b = abs(d0 * normals_p[q, 0] + d1 * normals_p[q, 1] + d2 * normals_p[q, 2])
+    return a + b < rho_px * (foot_x + foot_p[q])
+
+
+@numba.njit(inline="always", **_JIT)
 def _occluded(j, X0, X1, X2, N0, N1, N2, foot_new, R, t, intr, ortho, cl_start, cl_pid,
               cl_depth, centers_p, normals_p, foot_p, cell, ncy, ncx, rho_px):
     """The depth-map test of V(p): does a registered patch lie in front of (X, N) in image j's
@@ -282,15 +296,8 @@ def _occluded(j, X0, X1, X2, N0, N1, N2, foot_new, R, t, intr, ortho, cl_start, 
         return False
     qc = (j * ncy + cy) * ncx + cx
     for e in range(cl_start[qc], cl_start[qc + 1]):
-        if cl_depth[e] >= z:
-            continue
-        q = cl_pid[e]
-        d0 = X0 - centers_p[q, 0]
-        d1 = X1 - centers_p[q, 1]
-        d2 = X2 - centers_p[q, 2]
-        a = abs(d0 * N0 + d1 * N1 + d2 * N2)
-        b = abs(d0 * normals_p[q, 0] + d1 * normals_p[q, 1] + d2 * normals_p[q, 2])
-        if a + b >= rho_px * (foot_new + foot_p[q]):
+        if cl_depth[e] < z and not _near_planes(X0, X1, X2, N0, N1, N2, foot_new, centers_p,
+                                                normals_p, foot_p, cl_pid[e], rho_px):
             return True
     return False
 
@@ -635,14 +642,10 @@ def cell_lists(centers_p, vis, alive, R, t, intr, ortho, size, cell, ncy, ncx):
 
 @numba.njit(inline="always", **_JIT)
 def _neighbours(centers_p, normals_p, foot, p, q, rho_px):
-    """The paper's neighbour test: both centres within 2 rho of the other's plane, rho being
-    ``rho_px`` pixel footprints."""
-    d0 = centers_p[p, 0] - centers_p[q, 0]
-    d1 = centers_p[p, 1] - centers_p[q, 1]
-    d2 = centers_p[p, 2] - centers_p[q, 2]
-    a = abs(d0 * normals_p[p, 0] + d1 * normals_p[p, 1] + d2 * normals_p[p, 2])
-    b = abs(d0 * normals_p[q, 0] + d1 * normals_p[q, 1] + d2 * normals_p[q, 2])
-    return a + b < rho_px * (foot[p] + foot[q])
+    """The paper's neighbour test between patches p and q (see :func:`_near_planes`)."""
+    return _near_planes(centers_p[p, 0], centers_p[p, 1], centers_p[p, 2], normals_p[p, 0],
+                        normals_p[p, 1], normals_p[p, 2], foot[p], centers_p, normals_p, foot, q,
+                        rho_px)
 
 
 @numba.njit(parallel=True, **_JIT)

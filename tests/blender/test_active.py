@@ -132,23 +132,24 @@ def test_laser_capture_and_method(laser):
         return np.abs(np.array(errs))
 
     errs, plain = centre_errors(flood), centre_errors(None)
-    # measured: 90 % within 0.08 px (median 0.015 px); without the flood 0.66 px
-    assert len(errs) > 1000 and np.quantile(errs, 0.9) < 0.12 and np.median(errs) < 0.03
+    # measured: 90 % within 0.043 px (median 0.009 px); without the flood 0.67 px (0.16 px)
+    assert len(errs) > 1000 and np.quantile(errs, 0.9) < 0.06 and np.median(errs) < 0.015
     assert np.quantile(plain, 0.9) > 3 * np.quantile(errs, 0.9)
 
 
 def test_laser_accuracy(laser):
     """The issue's number at the rig's defaults: 90 % of the points within 0.1 % of the
-    diagonal (exact distance to the mesh). Measured 0.05 %, calibrated planes 0.05 %; without
-    the flood frame's albedo 0.6 % (the texture pulls the stripe centres)."""
+    diagonal (exact distance to the mesh). Measured 0.049 %, calibrated planes 0.047 % (3
+    frames skipped); without the flood frame's albedo 0.60 % (the texture pulls the stripe
+    centres). The render is deterministic (point-sampled pixels, one sample)."""
     cap = laser["capture"]
     m = registry.get("laser")
     pc = m.run(cap, m.resolve())
-    assert pc.extras["albedo"] == ["flood"] and len(pc) > 1200
-    assert laser["rel"](pc.points) < 0.001
+    assert pc.extras["albedo"] == ["flood"] and len(pc) > 1300
+    assert laser["rel"](pc.points) < 0.0007
     cal = m.run(cap, m.resolve({"plane_source": "calibrate"}))
-    assert cal.extras["frames_skipped"] <= 5 and len(cal) > 1200
-    assert laser["rel"](cal.points) < 0.001
+    assert cal.extras["frames_skipped"] <= 5 and len(cal) > 1300
+    assert laser["rel"](cal.points) < 0.0007
     plain = m.run(cap, m.resolve({"albedo": "none"}))
     assert laser["rel"](plain.points) > 3 * laser["rel"](pc.points)
 
@@ -253,7 +254,7 @@ def test_laser_turntable_merge(tmp_path_factory):
     merged = np.mean(cKDTree(pc.points).query(S[visible])[0] <= 0.01 * cap.diagonal)
     one = pc.points[pc.attributes["position"] == 0]
     single = np.mean(cKDTree(one).query(S[visible])[0] <= 0.01 * cap.diagonal)
-    assert merged > 0.75 and merged > 2.5 * single  # measured 0.84 and 0.25
+    assert merged > 0.75 and merged > 2.5 * single  # measured 0.78 and 0.23
     assert pc.extras["merge_dropped"] < 0.1 * len(pc)
     # normals face out of the sphere
     radial = (pc.points - c) / np.linalg.norm(pc.points - c, axis=1, keepdims=True)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from scanlab import api
-from scanlab.batch import load_plan, run_plan
+from scanlab.batch import THREADS_ENV, capture_task, load_plan, run_plan
 from scanlab.core.errors import InputError
 from scanlab.core.io.pfm import read_pfm
 
@@ -118,6 +118,22 @@ def test_outputs_equal_a_run_without_batch(first_run, tmp_path):
     assert metrics["timings"]["capture_s"] > 0
     meta = json.loads((run / "batch.json").read_text())
     assert meta["inputs"]["params"] == peer["metrics"]["params"]
+
+
+def test_workers_render_on_their_share_of_the_cores(first_run):
+    """Two workers on this machine: Cycles renders with cores // 2 threads in each (the count
+    the scene reports after the capture; left alone it would use every core)."""
+    capture = first_run["out"] / "sphere" / "stereo" / "capture"
+    meta = json.loads((capture / "batch.json").read_text())
+    assert meta["render_threads"] == max(1, (os.cpu_count() or 1) // 2)
+
+
+def test_bad_worker_threads_setting_fails_the_capture_by_name(first_run, monkeypatch, tmp_path):
+    monkeypatch.setenv(THREADS_ENV, "two")
+    info = capture_task(load_plan(str(first_run["plan"]))["captures"][0], str(tmp_path))
+    assert info["status"] == "failed"
+    assert info["error"].startswith(f"{THREADS_ENV} must be a whole number of render threads")
+    assert not list(tmp_path.iterdir())  # nothing rendered, nothing left
 
 
 def test_summary_csv_and_html(first_run):

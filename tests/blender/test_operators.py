@@ -19,6 +19,17 @@ def registered_names():
             sorted(dir(bpy.ops.scanlab)), hasattr(bpy.types.Scene, "scanlab"))
 
 
+def _folder_bytes(folder):
+    """Relative path -> bytes of every file under ``folder``."""
+    out = {}
+    for base, _dirs, files in os.walk(folder):
+        for name in files:
+            path = os.path.join(base, name)
+            with open(path, "rb") as f:
+                out[os.path.relpath(path, folder)] = f.read()
+    return out
+
+
 @pytest.fixture(scope="module")
 def addon():
     before = registered_names()
@@ -115,6 +126,19 @@ def test_second_long_job_is_refused(captured):
     assert common.running_job() is None
 
 
+def test_cancelled_capture_keeps_the_earlier_one(captured):
+    """Esc during a capture with Overwrite on (the modal operator closes its step generator
+    midway) leaves the earlier capture byte for byte and no partial folder beside it."""
+    from scanlab.addon.capture import capture_steps
+    kept = _folder_bytes(captured)
+    steps = capture_steps(rigs.find_rig(bpy.context.scene, "stereo"), captured, overwrite=True)
+    next(steps), next(steps)  # the first frame is rendered into the temporary folder
+    assert any(n.startswith(".capture.partial-") for n in os.listdir(os.path.dirname(captured)))
+    steps.close()
+    assert _folder_bytes(captured) == kept
+    assert os.listdir(os.path.dirname(captured)) == [os.path.basename(captured)]
+
+
 def test_capture_without_rig(addon):
     scene = bpy.data.scenes.new("bare")
     try:
@@ -136,6 +160,8 @@ def test_reconstruct_and_import(captured, tmp_path):
     obj = bpy.data.objects[s.results[-1].object_name]
     assert obj.users_collection[0].name == "ScanLab Results" and len(obj.data.polygons) > 100
     assert obj["scanlab_method"] == "ssd" and "accuracy" in obj["scanlab_metrics"]
+    out = os.path.join(out, "ssd")  # one sub-folder per method
+    assert s.results[-1].folder == out
     assert {"result.ply", "depth.pfm", "disparity.pfm"} <= set(os.listdir(out))
     # the result lies on the object, near the true surface
     co = np.empty(len(obj.data.vertices) * 3, np.float32)
@@ -154,6 +180,56 @@ def test_reconstruct_and_import(captured, tmp_path):
                                          capture_dir=captured) == {"FINISHED"}
 
 
+def test_reconstruct_never_loses_an_earlier_result(captured, tmp_path, monkeypatch):
+    """Each reconstruction goes atomically into <result_dir>/<method>/: without Overwrite a
+    second one goes to <method>_2 and the first stays byte for byte; with Overwrite the folder
+    is replaced as a whole; an exception while saving leaves the earlier folder as it was."""
+    from scanlab.operators import reconstruct as rec
+    s = bpy.context.scene.scanlab
+    out = tmp_path / "results"
+    first, second = str(out / "ssd"), str(out / "ssd_2")
+    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir=str(out),
+                                       params="median=1") == {"FINISHED"}
+    assert s.results[-1].folder == first
+    kept = _folder_bytes(first)
+    assert {"result.ply", "depth.pfm", "disparity.pfm"} <= set(kept)
+    # other parameters, so that writing over the first folder would change its bytes
+    assert bpy.ops.scanlab.reconstruct(method="ssd", result_dir=str(out),
+                                       params="median=1 window=5") == {"FINISHED"}
+    assert s.results[-1].folder == second
+    assert _folder_bytes(first) == kept
+    new = _folder_bytes(second)
+    assert set(new) == set(kept) and new["result.ply"] != kept["result.ply"]
+
+    # the panel's Overwrite (with the panel's folder) replaces the folder, stray files too
+    (out / "ssd" / "notes.txt").write_text("an earlier run's file")
+    panel = s.result_dir, s.overwrite_result
+    s.result_dir, s.overwrite_result = str(out), True
+    try:
+        assert bpy.ops.scanlab.reconstruct(method="ssd", params="median=1 window=5",
+                                           import_result=False) == {"FINISHED"}
+    finally:
+        s.result_dir, s.overwrite_result = panel
+    assert _folder_bytes(first) == new and not (out / "ssd_3").exists()
+
+    # an exception after the first file is written: the earlier folder stays, no partial
+    # folder is left, nothing is imported
+    def failing_save(result, folder):
+        with open(os.path.join(folder, "depth.pfm"), "wb") as f:
+            f.write(b"half")
+        raise OSError(28, "No space left on device (simulated)")
+
+    monkeypatch.setattr(rec, "save_result", failing_save)
+    n = len(s.results)
+    for overwrite in (True, False):
+        with pytest.raises(RuntimeError, match="cannot save the result into .*No space left"):
+            bpy.ops.scanlab.reconstruct(method="ssd", result_dir=str(out), overwrite=overwrite,
+                                        params="median=1")
+        assert sorted(os.listdir(out)) == ["ssd", "ssd_2"]  # no _3, no hidden partial folder
+        assert _folder_bytes(first) == new and _folder_bytes(second) == new
+    assert len(s.results) == n
+
+
 def test_reconstruct_fused_and_textured(captured, tmp_path):
     """fuse=TSDF, texture=True: the imported object is the fused, UV-mapped mesh with an image
     texture, the mesh files are saved, and the figures match a direct core computation."""
@@ -169,7 +245,8 @@ def test_reconstruct_fused_and_textured(captured, tmp_path):
     images = [n.image for m in obj.data.materials if m
               for n in m.node_tree.nodes if n.type == "TEX_IMAGE"]
     assert images and tuple(images[0].size) == (128, 128)
-    assert {"result.ply", "mesh.ply", "mesh.obj", "mesh_texture.png"} <= set(os.listdir(out))
+    assert {"result.ply", "mesh.ply", "mesh.obj", "mesh_texture.png"} <= \
+        set(os.listdir(os.path.join(out, "ssd")))
     fused = json.loads(obj["scanlab_fused"])
     # one stereo view: the seen side of the object, on the true surface
     assert fused["surface"]["within_1pct"] > 0.5, fused["surface"]
@@ -274,6 +351,7 @@ def test_panels_draw(captured):
             "scanlab.import_result", "scanlab.update_rig"} <= set(ops)
     props = [a[1] for name, a, k in log if name == "prop"]
     assert '["baseline"]' in props and "capture_dir" in props and "method" in props
+    assert "overwrite_result" in props
 
 
 def test_export_result(addon, tmp_path):

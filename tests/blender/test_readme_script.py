@@ -37,7 +37,7 @@ def check_ops_script_output(out_dir, stdout):
     """What the operator script promises: capture, result, .blend, and a usable scan."""
     out_dir = pathlib.Path(out_dir)
     assert (out_dir / "capture/capture.json").is_file()
-    assert (out_dir / "result/result.ply").is_file()
+    assert (out_dir / "result/gray_code/result.ply").is_file()  # one folder per method
     assert (out_dir / "scene.blend").is_file()
     line = next(s for s in stdout.splitlines() if s.startswith("gray_code result "))
     metrics = json.loads(line.split(" ", 2)[2])

@@ -216,6 +216,20 @@ def test_shadow_scan(shadow_capture):
     assert acc90(scene, shadow_capture, lamp.points) < 0.003  # measured ~0.14 %
 
 
+def test_shadow_scan_lamp_at_camera_centre(shadow_capture):
+    """Every shadow plane through a lamp at the camera centre contains the camera's rays: the
+    method says so and names the fix (planes=two_planes) instead of returning no points."""
+    import copy
+    cap = copy.copy(shadow_capture)
+    centre = cap.camera().center
+    # within 1e-6 of the diagonal of the centre counts as at it
+    cap.lights = [dict(shadow_capture.lights[0],
+                       position=(centre + 0.5e-6 * cap.diagonal).tolist())]
+    m = registry.get("shadow_scan")
+    with pytest.raises(InputError, match="lamp .* camera .* centre.*planes=two_planes"):
+        m.run(cap, m.resolve({"planes": "lamp"}))
+
+
 def test_tof_noise_model():
     cap = syn.tof_capture()
     m = registry.get("tof")

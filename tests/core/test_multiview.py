@@ -103,7 +103,7 @@ def test_space_carving_recovers_the_concavity(cup):
     assert g.extras["carved"][-1] == 0  # converged: the last pass carved nothing
     sd = _sdf_grid(scene, g)
     # true-surface voxels never carved: of the voxels whose centre is 0.5 to 2 voxels inside
-    # the object, fewer than 1 % are carved (measured 0.17 %); the voxels the surface cuts
+    # the object, fewer than 1 % are carved (measured 0.00 %); the voxels the surface cuts
     # with their centre less than half a voxel inside are a discretisation matter (~15 %)
     band = (sd <= -0.5 * g.voxel_size) & (sd > -2 * g.voxel_size)
     carved = np.mean(~g.occupancy[band])
@@ -114,10 +114,11 @@ def test_space_carving_recovers_the_concavity(cup):
     surf = cap.surface_points()
     r_vh = accuracy_completeness(vh.surface_points().points, surf, cap.diagonal)
     r = accuracy_completeness(g.surface_points().points, surf, cap.diagonal)
-    # measured at 96^3 with the defaults (tuned on Cycles renders of the cup): visual hull
-    # 1.10 % / 0.885, space carving 1.13 % / 0.895 (band above: 0.12 %); the brightness-
-    # normalised variant (shading_invariant, absolute threshold 0.04) reaches 0.97 % / 0.951
-    # here, where every texture has its own hue, but carves a Cycles render away
+    # measured at 96^3 with the defaults (tuned on Cycles renders of the cup: 27 points per
+    # voxel, combined check): visual hull 1.10 % / 0.885, space carving 1.12 % / 0.901 in 19
+    # passes; with the former footprint test the brightness-normalised variant
+    # (shading_invariant, absolute threshold 0.04) reached 0.97 % / 0.951 here, where every
+    # texture has its own hue, but carved a Cycles render away
     assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.88
     assert r["completeness"] > r_vh["completeness"] + 0.005
 

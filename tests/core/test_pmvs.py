@@ -188,3 +188,23 @@ def test_textureless_object_is_refused():
     m = registry.get("pmvs")
     with pytest.raises(InputError, match="textured"):
         m.run(cap, m.resolve({}))
+
+
+def test_each_patch_owns_its_reference_cell(sphere, run):
+    """The bound of the expansion: a patch is made only in an image cell that holds no
+    patch yet, so no two patches share the cell of their reference image (their centre
+    projects to the middle of it), and there are fewer patches than cells in the
+    silhouettes."""
+    _, cap = sphere
+    res, _ = run
+    views = load_views(cap, need_images=True)
+    ref = res.attributes["reference"].astype(np.int64)
+    cam = np.einsum("pij,pj->pi", views.R[ref], res.points) + views.t[ref]
+    fx, _, cx, fy, cy = views.intr[ref].T
+    u = fx * cam[:, 0] / cam[:, 2] + cx
+    v = fy * cam[:, 1] / cam[:, 2] + cy
+    cell = registry.get("pmvs").resolve({})["cell"]
+    key = np.stack([ref, np.floor((v + 0.5) / cell), np.floor((u + 0.5) / cell)], axis=1)
+    assert len(np.unique(key, axis=0)) == len(res)
+    st = res.extras["stats"]
+    assert max(it["expanded"] for it in st["iterations"]) <= st["silhouette_cells"]
