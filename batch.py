@@ -67,6 +67,7 @@ import time
 
 from .core import registry
 from .core.errors import CaptureError, InputError, ScanLabError
+from .core.io.atomic import folder_lock
 
 __all__ = ["load_plan", "run_plan", "write_summary", "run_folder_name"]
 
@@ -230,7 +231,13 @@ def _plan_methods(path, entries, rigs):
         if both:
             raise InputError(f"{where}: {', '.join(both)} is both a fixed parameter and in the "
                              "grid; keep one")
+        label = e.get("label", m.name)
+        if not isinstance(label, str) or not label:
+            raise InputError(f"{where}: label must be a non-empty string, e.g. label = \"ssd-small\"")
         only = e.get("rigs")
+        if only is not None and (not isinstance(only, list) or
+                                 not all(isinstance(r, str) for r in only)):
+            raise InputError(f"{where}: rigs must be a list of rig labels, e.g. rigs = [\"stereo\"]")
         fits = [r for r in rigs if r["kind"] in m.rigs and (only is None or r["label"] in only)]
         if only is not None:
             missing = sorted(set(only) - {r["label"] for r in rigs})
@@ -248,7 +255,7 @@ def _plan_methods(path, entries, rigs):
                 values = m.resolve(given)
             except ScanLabError as err:
                 raise InputError(f"{where}: {err}") from None
-            folder = run_folder_name(e.get("label", m.name), {k: values[k] for k in keys})
+            folder = run_folder_name(label, {k: values[k] for k in keys})
             for r in fits:
                 runs.append({"rig": r["label"], "method": m.name, "folder": folder,
                              "parameters": given, "values": values})
@@ -300,6 +307,9 @@ def load_plan(path):
         raise InputError(f"cannot read plan {path}: {err.strerror}") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"plan {path} is not valid TOML: {err}") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"plan {path} is not UTF-8 text (byte {err.start}); save it as "
+                         "UTF-8") from None
     unknown = sorted(set(doc) - {"objects", "rigs", "methods"})
     if unknown:
         raise InputError(f"{path}: unknown table(s) {', '.join(unknown)}; a plan has "
@@ -636,6 +646,12 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
                              "--workers 0 to run the plan in this process") from None
     out = os.path.abspath(os.fspath(out))
     os.makedirs(out, exist_ok=True)
+    # two plans writing one folder would interleave their summaries and partial folders
+    with folder_lock(out, f"batch output folder {out}"):
+        return _run_locked(plan, out, scheduler, workers, force, progress, log)
+
+
+def _run_locked(plan, out, scheduler, workers, force, progress, log):
     captures, runs = plan["captures"], plan["runs"]
     # outputs that are already complete are not even submitted
     cap_results = [None] * len(captures)

@@ -62,6 +62,52 @@ def atomic_folder(final, overwrite=False, what="folder"):
         raise
 
 
+@contextmanager
+def folder_lock(folder, what="this folder"):
+    """Hold ``folder/.scanlab.lock`` while the block runs; a second holder is refused.
+
+    The lock names the process (``host pid``); a lock left by a process of this machine that
+    no longer runs (killed, crashed) is taken over, one of another machine is respected.
+
+    Raises
+    ------
+    ScanLabError
+        Another live run holds the lock.
+    """
+    path = os.path.join(os.path.abspath(os.fspath(folder)), ".scanlab.lock")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            break
+        except FileExistsError:
+            try:
+                with open(path, encoding="utf-8") as f:
+                    host, pid = (f.read().split() + ["", ""])[:2]
+            except OSError:
+                host, pid = "", ""
+            if host == _host() and pid.isdigit() and not _alive(int(pid)):
+                try:
+                    os.unlink(path)  # left by a run that was killed: take it over
+                except FileNotFoundError:
+                    pass
+                continue
+            raise ScanLabError(f"{what} is in use by another ScanLab run (process {pid or '?'} "
+                               f"on {host or '?'}, {path}); wait for it to finish, or delete "
+                               "the lock file if that run is gone") from None
+    else:
+        raise ScanLabError(f"cannot lock {path}; delete it if no other ScanLab run uses it")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(f"{_host()} {os.getpid()}\n")
+        yield path
+    finally:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
 def _host():
     return re.sub(r"[^A-Za-z0-9_.]", "_", socket.gethostname())[:40] or "host"
 

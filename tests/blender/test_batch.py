@@ -20,7 +20,7 @@ import pytest
 
 from scanlab import api
 from scanlab.batch import THREADS_ENV, capture_task, load_plan, run_plan
-from scanlab.core.errors import InputError
+from scanlab.core.errors import InputError, ScanLabError
 from scanlab.core.io.pfm import read_pfm
 
 PLAN = """
@@ -224,6 +224,26 @@ def test_bad_plans_are_refused_before_anything_runs(tmp_path, text, message):
     with pytest.raises(InputError, match="plan.toml") as err:
         load_plan(str(path))
     assert message in str(err.value)
+
+
+def test_without_dask_the_plan_is_refused_before_any_folder(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    plan = tmp_path / "plan.toml"
+    plan.write_text("[[objects]]\nname='sphere'\n[[rigs]]\nkind='stereo'\n[[methods]]\n"
+                    "name='ssd'\n")
+    with pytest.raises(InputError, match=r"pip install 'scanlab\[batch\]'.*--workers 0"):
+        run_plan(str(plan), str(tmp_path / "out"), workers=2, log=lambda s: None)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_second_plan_on_the_same_folder_is_refused(first_run):
+    from scanlab.core.io.atomic import folder_lock
+    out = first_run["out"]
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    with folder_lock(out):  # as a plan running in another process would hold it
+        with pytest.raises(ScanLabError, match=r"in use by another ScanLab run \(process \d+"):
+            run_plan(str(first_run["plan"]), str(out), workers=0, log=lambda s: None)
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
 
 
 # --- a worker killed mid-plan, on an external cluster (the --scheduler path) -------------------

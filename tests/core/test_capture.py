@@ -110,3 +110,26 @@ def test_every_package_is_declared_in_pyproject():
         if rel.parts and rel.parts[0] in ("addon", "core", "operators"):
             found.add(".".join(("scanlab",) + rel.parts))
     assert found <= declared, sorted(found - declared)
+
+
+def test_folder_lock_refuses_a_live_holder_and_takes_over_a_dead_one(tmp_path):
+    import subprocess
+    import sys
+    from scanlab.core.io.atomic import _host, folder_lock
+    with folder_lock(tmp_path) as path:
+        assert open(path).read().split() == [_host(), str(os.getpid())]
+        with pytest.raises(ScanLabError, match="in use by another ScanLab run"):
+            with folder_lock(tmp_path):
+                pass
+    assert not os.path.exists(path)  # released
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    with open(path, "w") as f:  # left by a killed run of this machine
+        f.write(f"{_host()} {dead}\n")
+    with folder_lock(tmp_path):
+        assert open(path).read().split()[1] == str(os.getpid())
+    with open(path, "w") as f:  # another machine's run on a shared folder is respected
+        f.write("some-other-host 1\n")
+    with pytest.raises(ScanLabError, match="some-other-host"):
+        with folder_lock(tmp_path):
+            pass

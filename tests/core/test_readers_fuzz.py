@@ -416,8 +416,6 @@ def test_batch_plan_with_wrong_types(tmp_path, where, value):
     _loads_or_scanlab_error(load_plan, _write_plan(tmp_path, *where, value))
 
 
-@pytest.mark.xfail(strict=True, reason="batch.py _plan_methods: label and rigs are not type-"
-                   "checked (fix proposed in the issue #11 audit)")
 @pytest.mark.parametrize("key, value", [("label", False), ("rigs", False), ("rigs", [1])])
 def test_batch_plan_method_label_and_rigs_types(tmp_path, key, value):
     from scanlab.batch import load_plan
@@ -433,8 +431,6 @@ def test_batch_plan_random_text(tmp_path, text):
         load_plan(tmp_path / "plan.toml")
 
 
-@pytest.mark.xfail(strict=True, reason="batch.py load_plan: UnicodeDecodeError is not caught "
-                   "(fix proposed in the issue #11 audit)")
 def test_batch_plan_that_is_not_utf8(tmp_path):
     from scanlab.batch import load_plan
     (tmp_path / "plan.toml").write_bytes(b"\x80[[objects]]\n")
