@@ -161,43 +161,49 @@ def _normal_figures(folder, kind, name, result, cap):
     return out
 
 
-def _rig_section(folder, progress, quick, kind, asset, settings, title, text, methods=None):
-    """Capture ``asset`` with a rig of ``kind`` and run every method that fits it."""
+def _rig_section(folder, progress, quick, kind, asset, settings, title, text, methods=None,
+                 key=None):
+    """Capture ``asset`` with a rig of ``kind`` and run every method that fits it (or the
+    ``methods`` named: names or ``(name, parameters)`` pairs); ``key`` names the section's
+    folder and pictures (default: the rig kind)."""
     from . import api
     from .addon import scene, rigs, assets
     from .addon.capture import capture_rig
 
-    names = methods or [m.name for m in registry.methods(rig=kind)]
+    runs = [(m, {}) if isinstance(m, str) else m
+            for m in (methods or [m.name for m in registry.methods(rig=kind)])]
+    names = [name for name, _ in runs]
+    key = key or kind
     scene.reset_scene()
     target = assets.build_asset(asset)
     root = rigs.add_rig(kind, target, **api._rig_settings(kind, settings=settings))
     t0 = time.perf_counter()
-    cap_dir = os.path.join(folder, kind, "capture")
+    cap_dir = os.path.join(folder, key, "capture")
     capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.5))
     t_capture = time.perf_counter() - t0
     cap = Capture.load(cap_dir)
     figures = [(f"{kind}: a captured frame ({len(cap.frames)} frames)",
-                save_figure(folder, f"{kind}_frame", cap.image(0), linear=True))]
+                save_figure(folder, f"{key}_frame", cap.image(0), linear=True))]
     rows = []
-    for i, name in enumerate(names):
+    for i, (name, given) in enumerate(runs):
         m = registry.get(name)
         sub = subrange(progress, 0.5 + 0.5 * i / len(names), 0.5 + 0.5 * (i + 1) / len(names))
-        out = os.path.join(folder, kind, name)
+        out = os.path.join(folder, key, name)
         os.makedirs(out, exist_ok=True)
         try:
-            summary = api._run_and_save(cap, m, m.resolve({}), out, sub, None,
+            summary = api._run_and_save(cap, m, m.resolve(given), out, sub, None,
                                         {"capture_s": round(t_capture, 3)})
         except ScanLabError as err:
             rows.append({"method": name, "result": f"not run: {err}"})
             continue
         res, met = summary["result"], summary["metrics"]
-        figures.append((f"{name}", save_figure(folder, f"{kind}_{name}", _result_picture(res, cap))))
+        figures.append((f"{name}", save_figure(folder, f"{key}_{name}", _result_picture(res, cap))))
         if res.kind == "normals":
-            figures += _normal_figures(folder, kind, name, res, cap)
+            figures += _normal_figures(folder, key, name, res, cap)
         if res.kind == "cameras" and cap.meta.get("true_poses", True):
             by_name = {c.name: c for c in cap.cameras}
             figures.append((f"{name}: camera paths from above (green true, red recovered)",
-                            save_figure(folder, f"{kind}_{name}_paths", camera_paths_image(
+                            save_figure(folder, f"{key}_{name}_paths", camera_paths_image(
                                 [by_name[c.name].center for c in res.cameras],
                                 [c.center for c in res.cameras]))))
         if res.kind == "cameras" and res.extras.get("tracks") is not None and \
@@ -205,7 +211,7 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
             from .core.sfm.tracking import track_plot_image
             every = max(1, len(cap.frames) // 12)
             figures.append((f"tracks, sampled every {every} frames (red: long-lived)",
-                            save_figure(folder, f"{kind}_{name}_tracks", track_plot_image(
+                            save_figure(folder, f"{key}_{name}_tracks", track_plot_image(
                                 res.extras["tracks"], cap.cameras[0].width,
                                 cap.cameras[0].height, every, cap.image(0)))))
         surf = met.get("surface", {})
@@ -299,8 +305,18 @@ RIG_SECTIONS = [
                           "second_elevation_deg": 70.0, "resolution_x": 160,
                           "resolution_y": 120, "samples": 8},
      "Volumetric multi-view: turntable", "A textured cup on a turntable, 12 angles seen from "
-     "two elevations (20 and 70 degrees, so the inside is seen); voxel methods.",
-     ("visual_hull", "voxel_coloring", "space_carving")),
+     "two elevations (20 and 70 degrees, so the inside is seen): the visual hull keeps the "
+     "cup's inside filled, Seitz-Dyer voxel colouring (all cameras above the cup) carves it.",
+     ("visual_hull", "voxel_coloring")),
+    ("ring", "cup", {"views": 10, "rings": 6, "elevation_deg": -45.0,
+                     "second_elevation_deg": 80.0, "resolution_x": 128, "resolution_y": 96,
+                     "samples": 16},
+     "Volumetric multi-view: space carving", "The cup seen by 60 cameras on 6 rings from -45 "
+     "to 80 degrees, so that every part of its surface, the inside too, is seen by at least 3 "
+     "cameras within 75 degrees of its normal; Kutulakos-Seitz space carving (six plane sweeps "
+     "a pass and a check with every camera, 80 voxels along the longest side) against the "
+     "visual hull of the same cameras.",
+     ("visual_hull", ("space_carving", {"resolution": 80}))),
     ("ring", DEMO_ASSET, {"views": 24, "resolution_x": 160, "resolution_y": 120, "samples": 8},
      "Multi-view stereo: plane sweep and patches", "24 cameras on a ring at 30 degrees around "
      "the demo object; a plane sweep per camera (best half of the views), the depth maps fused "
@@ -342,13 +358,19 @@ def _sections():
     from .addon import rigs
     out = [_stereo_section]
     buildable = set(rigs.builder_kinds())
+    registered = {m.name for m in registry.methods()}
+    kinds = [section[0] for section in RIG_SECTIONS]
     for kind, asset, settings, title, text, *only in RIG_SECTIONS:
-        names = [n for n in (only[0] if only else ()) if n in {m.name for m in registry.methods()}]
+        names = [n for n in (only[0] if only else ())
+                 if (n if isinstance(n, str) else n[0]) in registered]
+        # a rig kind in two sections: each gets its own folder and pictures
+        key = kind if kinds.count(kind) == 1 else f"{kind}_{asset}"
         if kind in buildable and registry.methods(rig=kind) and (names or not only):
             declared = {p.name for p in registry.rig(kind)["params"]}
             kept = {k: v for k, v in settings.items() if k in declared}
             out.append(lambda folder, progress, quick, a=(kind, asset, kept, title, text),
-                       m=names or None: _rig_section(folder, progress, quick, *a, methods=m))
+                       m=names or None, k=key: _rig_section(folder, progress, quick, *a,
+                                                            methods=m, key=k))
     if "tof" in buildable and "tof" in {m.name for m in registry.methods(rig="tof")}:
         out.append(_surface_section)
     return out

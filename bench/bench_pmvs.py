@@ -11,7 +11,8 @@ diagonal; completeness the share of those samples within 1 % of the diagonal of 
 With the ``bpy`` module installed it then runs the Cycles cases (rendered here, not timed):
 Suzanne on two rings of 12 cameras (35 and -25 degrees, so the underside is seen) at 320x240,
 16 samples, and the demo object (Suzanne on a textured ground plane) on the default ring of 24
-at 30 degrees, 160x120, 8 and 16 samples (the ring cannot see what rests on the plane).
+at 30 degrees, 160x120, 8 and 16 samples (the ring cannot see what rests on the plane);
+their accuracy is measured as ``metrics.json`` does, to discs around the surface samples.
 """
 
 import os
@@ -116,7 +117,8 @@ def _cycles():
             cap = Capture.load(folder)
             res, wall, cpu = _timed("pmvs", cap)
             st = res.extras["stats"]
-            r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal)
+            r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal,
+                                      surface_normals=cap.surface_normals())
             rings = settings.get("rings", 1)
             print(f"Cycles {asset}, {len(cap.cameras)} views ({rings} ring{'s' * (rings > 1)}) "
                   f"of {w}x{h}, {samples} samples (load {os.getloadavg()[0]:.1f})")

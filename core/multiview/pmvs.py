@@ -36,6 +36,7 @@ import time
 import numpy as np
 
 from ..errors import InputError
+from ..memory import check_allocation
 from ..progress import check_cancelled, report, subrange
 from ..registry import Method, Param, register
 from ..results import PointCloud
@@ -432,6 +433,13 @@ def pmvs(capture, params, progress=None, cancelled=None):
         raise InputError("pmvs needs perspective cameras; the capture has orthographic ones")
     if not params["use_silhouettes"]:
         views.masks[:] = 1
+    # every patch takes an image cell of its own, so the cells bound the patch arrays:
+    # centre, normal, colour (3 x 24 B), reference, score, footprint (3 x 8 B), V(p) (1 B a view)
+    n_views = len(views.masks)
+    ncy, ncx = _cell_grid(views, params["cell"])
+    check_allocation("pmvs patch arrays (one patch per image cell at most)",
+                     (n_views * ncy * ncx,), 96 + n_views,
+                     "raise cell, or use fewer or smaller images")
     b = capture.bounds
     if b is None:
         lo, hi = np.full(3, -np.inf), np.full(3, np.inf)

@@ -105,7 +105,7 @@ def test_expansion_stays_within_the_image_cells(demo_run):
     peak = max(it["expanded"] for it in st["iterations"])
     # each patch takes an empty cell of its reference image and shows in the cells of at
     # least 3 images, so about a third of the cells hold a patch of their own (measured
-    # peak 2 072 = 0.27 of the cells; 20 745 = 2.7 before the fix)
+    # peak 2 043 = 0.27 of the cells; 20 745 = 2.7 before the fix)
     assert peak <= 0.5 * cells
     assert st["iterations"][-1]["added"] <= 0.05 * peak  # converged: the last round adds little
 
@@ -113,9 +113,10 @@ def test_expansion_stays_within_the_image_cells(demo_run):
 def test_demo_object_accuracy(demo_run):
     cap, _, _, res = demo_run
     assert res is not None
-    r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal)
+    r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal,
+                              surface_normals=cap.surface_normals())
     # measured 0.86 % / 46 % (before the fix, after 8 waves of its first expansion:
     # 1.1 % / 13 %); one ring at 30 degrees sees 61 % of the surface in 3 images or more
-    # (the ground plane hides the bottom), and 128x96 pixels are 1.3 % of the diagonal
+    # (the ground plane hides the bottom), and a pixel is 1 % of the diagonal here
     assert r["accuracy_rel"] < 0.0125
     assert r["completeness"] > 0.38

@@ -115,12 +115,14 @@ def test_the_orbit_capture_reaches_the_solvers():
 # --- memory: every method that allocates a volume refuses it beyond the limit -----------------
 
 #: Methods that allocate a volume (cost volume, voxel grid, data-cost volume of graph cuts,
-#: SSSD, plane sweep, Helmholtz costs) and so check it first. The others stream (box-window
-#: stereo, spacetime: row chunks) or hold only image-sized arrays.
+#: SSSD, plane sweep, Helmholtz costs, PMVS patch arrays bounded by the image cells) and so
+#: check it first. The others stream (box-window stereo, spacetime: row chunks) or hold only
+#: image-sized arrays.
 VOLUME_METHODS = ("dp", "variational", "gc_expansion", "gc_swap", "multibaseline", "plane_sweep",
-                  "visual_hull", "voxel_coloring", "space_carving", "helmholtz")
-#: Methods that allocate more than the images but check nothing yet (see the issue #11 audit).
-UNCHECKED = ("pmvs",)
+                  "visual_hull", "voxel_coloring", "space_carving", "helmholtz", "pmvs")
+#: Methods that allocate more than the images but check nothing yet (none now; a new method
+#: may be listed here while its check is missing, and the README says so).
+UNCHECKED = ()
 
 
 def _rig_of(name):

@@ -192,9 +192,9 @@ def test_textureless_object_is_refused():
 
 def test_each_patch_owns_its_reference_cell(sphere, run):
     """The bound of the expansion: a patch is made only in an image cell that holds no
-    patch yet, so no two patches share the cell of their reference image (their centre
-    projects to the middle of it), and there are fewer patches than cells in the
-    silhouettes."""
+    patch yet (a seed only in a cell of its image without one), so no two patches share the
+    cell their centre projects to in their reference image, and there are fewer patches
+    than cells in the silhouettes."""
     _, cap = sphere
     res, _ = run
     views = load_views(cap, need_images=True)
