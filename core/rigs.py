@@ -95,6 +95,11 @@ register_rig("turntable", "the object turned on a turntable through N angles in 
     Param("second_ring", bool, False, "also capture every angle from a second elevation"),
     Param("second_elevation_deg", float, -20.0, "elevation of the second ring (degrees)",
           min=-89.0, max=89.0),
+    Param("lights_turn_with_object", bool, True, "the key and fill lights turn with the "
+          "table (a turntable inside a light box, or lights mounted on it), so every view sees "
+          "a surface point under the same shading, as photo-consistency (voxel colouring, "
+          "space carving) assumes; false keeps them fixed beside the camera, so the shading "
+          "of a point changes from view to view"),
 ))
 
 register_rig("ring", "N inward-looking cameras on one or more rings, or spread over a band "

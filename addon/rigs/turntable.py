@@ -5,8 +5,14 @@ pose the fixed camera has relative to the turned object (``camera_matrix``), eac
 camera ``view_NNN`` in capture.json (and ``view_2NNN`` for the optional second ring at
 ``second_elevation_deg``). Angle ``a`` of the table is the camera at azimuth ``-a`` about the
 vertical axis through the object's bounding-box centre (:func:`core.multiview.layout.
-turntable_eyes`), so the key and fill lights stay fixed relative to the object, as with
-lights that turn with the table. The distance is ``distance``, or the smallest at which the
+turntable_eyes`). With ``lights_turn_with_object`` (the default) the key and fill lights
+stay where they are, fixed relative to the object, as in a light box on the table or with lights
+mounted on it: every view sees a surface point under the same shading. Without it the lights
+stand beside the camera while the table turns, so in the object's frame each frame turns them
+with the camera (by the same rotation about the vertical axis through the centre); the
+capture's ``lights`` are their rest poses (angle 0) and each frame records
+``lights_azimuth_deg``, the turn of the lights about that axis for it. Cameras, ground truth and
+masks are the same either way. The distance is ``distance``, or the smallest at which the
 object (scaled by ``margin``) fits in every view. Every view gets ground truth (object masks for the
 silhouettes) unless the rig is given its own list.
 """
@@ -17,7 +23,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import DERIVED_PROP, add_key_light, GT_PROP, SENSOR_MM, look_matrix, new_camera, \
-    framing_sphere, new_light, rig_cameras
+    framing_sphere, new_light, rig_cameras, rig_lights
 from ...core.errors import InputError
 from ...core.multiview.layout import turntable_eyes
 from ..convert import fov_half_angles
@@ -48,7 +54,8 @@ def add_lights(root, distance):
     Inside a concave object (a cup) the key alone leaves walls in deep shadow, lit only by
     the grey world, where a few render samples leave mostly noise for the colour tests of the
     volumetric methods; with the fill every wall that faces up or sideways is lit directly.
-    Both are fixed in the world, so every view sees the same shading of a surface point.
+    Both are children of the rig root, fixed relative to the object unless the rig's
+    ``lights_turn_with_object`` is false (see :func:`frames`).
     """
     add_key_light(root, distance, direction=KEY)
     d = np.asarray(FILL, dtype=np.float64)
@@ -58,7 +65,7 @@ def add_lights(root, distance):
 
 
 def build(root, target, settings):
-    """One camera (moved per frame) and a key light fixed relative to the object."""
+    """One camera (moved per frame), a key and a fill light (:func:`add_lights`)."""
     centre, radius, distance = _fit(target, settings)
     root.matrix_world = Matrix.Translation(centre.tolist())
     root.empty_display_size = radius * 0.25
@@ -75,19 +82,41 @@ def build(root, target, settings):
     add_lights(root, distance)
 
 
+def _turn_lights(lights, poses):
+    """Frame hook: put each light at its world matrix in ``poses`` (restored after the capture)."""
+    def apply(scene, state):
+        for light, pose in zip(lights, poses):
+            state.set(light, "matrix_world", pose)
+    return apply
+
+
 def frames(root):
-    """One frame per table angle (and ring); each pose is its own camera in the capture."""
+    """One frame per table angle (and ring); each pose is its own camera in the capture.
+
+    Table angle ``a`` is the camera turned by ``-a`` about the vertical axis through the
+    object's centre (the rig root). Lights that do not turn with the object are turned by the
+    same rotation, so they keep their pose relative to the camera (as in the lab) in every frame.
+    """
     cams = rig_cameras(root)
     path = np.asarray(root["scanlab_path"], dtype=np.float64).reshape(-1, 4)
     M = Matrix(np.array(root.matrix_world, dtype=np.float64).tolist())
+    M_inv = M.inverted()
     n = len(path)
     per_ring = int(root.get("views", n)) or n
+    fixed_lights = not bool(root.get("lights_turn_with_object", True))
+    lights = rig_lights(root)
+    rest = [light.matrix_world.copy() for light in lights]
     out = []
     for i, row in enumerate(path):
         ring, k = divmod(i, per_ring)
         name = NAME_FORMAT.format(k + 2000 * ring) if ring else NAME_FORMAT.format(k)
-        out.append({"camera": cams[0], "lights": None, "object_matrix": None,
-                    "camera_matrix": M @ look_matrix(row[:3], (0.0, 0.0, 0.0)),
-                    "camera_name": name, "name": name,
-                    "keys": {"angle": float(row[3]), "ring": ring}})
+        frame = {"camera": cams[0], "lights": None, "object_matrix": None,
+                 "camera_matrix": M @ look_matrix(row[:3], (0.0, 0.0, 0.0)),
+                 "camera_name": name, "name": name,
+                 "keys": {"angle": float(row[3]), "ring": ring}}
+        if fixed_lights:
+            turn = M @ Matrix.Rotation(-math.radians(row[3]), 4, "Z") @ M_inv
+            frame["apply"] = _turn_lights(lights, [turn @ m for m in rest])
+            frame["keys"]["lights_azimuth_deg"] = -float(row[3])
+        out.append(frame)
     return out

@@ -37,6 +37,13 @@ def trimmed_variance(cols, n, trim):
     m0, m1, m2 : float
         Mean colour of the rows kept.
     """
+    return trimmed_variance_into(cols, n, trim, np.empty(n, np.uint8))
+
+
+@numba.njit(cache=True, nogil=True)
+def trimmed_variance_into(cols, n, trim, keep):
+    """``trimmed_variance`` with a caller's scratch ``keep`` (>= n,) uint8, so that a hot loop
+    allocates nothing."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -56,7 +63,7 @@ def trimmed_variance(cols, n, trim):
     nk = n
     drop = int(trim * n)
     if drop > 0 and n - drop >= 2:
-        keep = np.ones(n, np.uint8)
+        keep[:n] = 1
         for _ in range(drop):
             far = -1
             fd = -1.0
@@ -319,8 +326,35 @@ def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, ma
                         trim, sub, accept):
     """``consistency`` with ``sub`` > 0: the most consistent of sub^3 points in the voxel,
     bilinear samples (same returns)."""
+    cams, cols, keep, terms = points_scratch(R.shape[0], sub)
+    return points_consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks,
+                              bits, use_sil, chroma, max_ratio, centers, nx, ny, nz, cos_min,
+                              relative, trim, sub, accept, cams, cols, keep, terms)
+
+
+@numba.njit(cache=True, nogil=True)
+def points_scratch(n, sub):
+    """Scratch arrays of ``points_consistency`` for ``n`` cameras and ``sub``^3 points:
+    ``cams`` (n,) int64, ``cols`` (n, 3) float64, ``keep`` (n,) uint8, ``terms``
+    (n, 3, 3, sub) float64. One set per thread serves any number of voxels."""
+    return (np.empty(n, np.int64), np.empty((n, 3)), np.empty(n, np.uint8),
+            np.empty((n, 3, 3, sub)))
+
+
+@numba.njit(cache=True, nogil=True)
+def points_consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bits,
+                       use_sil, chroma, max_ratio, centers, nx, ny, nz, cos_min, relative,
+                       trim, sub, accept, cams, cols, keep, terms):
+    """``consistency`` with ``sub`` > 0 on the caller's scratch arrays (``points_scratch``):
+    the most consistent of sub^3 points in the voxel, bilinear samples (same arguments
+    before ``cams``, same returns).
+
+    The sub-points lie on a sub x sub x sub lattice, so each product ``R[c, r, a] * P[a]`` of
+    the world-to-camera transform takes only ``sub`` values per axis: they are computed once
+    per camera (``terms``) and each point's camera coordinates are sums of three of them plus
+    ``t``, added in the order of ``cam_point`` (the same floating-point results).
+    """
     n = R.shape[0]
-    cams = np.empty(n, np.int64)
     ncam = 0
     use_normal = cos_min > -1.0 and (nx != 0.0 or ny != 0.0 or nz != 0.0)
     for c in range(n):
@@ -348,7 +382,17 @@ def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, ma
         ncam += 1
     if ncam == 0:
         return 0, 0.0, 0.0, 0.0, 0.0
-    cols = np.empty((ncam, 3))
+    for i in range(sub):
+        off = ((i + 0.5) / sub - 0.5) * vs
+        PX = X + off
+        PY = Y + off
+        PZ = Z + off
+        for m in range(ncam):
+            c = cams[m]
+            for r in range(3):
+                terms[m, r, 0, i] = R[c, r, 0] * PX
+                terms[m, r, 1, i] = R[c, r, 1] * PY
+                terms[m, r, 2, i] = R[c, r, 2] * PZ
     best_sd = math.inf
     br = 0.0
     bg = 0.0
@@ -357,18 +401,17 @@ def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, ma
     for q in range(npt):
         # the centre first (it settles most surface voxels), then the others
         k = (q + npt // 2) % npt
-        ox = ((k // (sub * sub)) + 0.5) / sub - 0.5
-        oy = (((k // sub) % sub) + 0.5) / sub - 0.5
-        oz = ((k % sub) + 0.5) / sub - 0.5
-        PX = X + ox * vs
-        PY = Y + oy * vs
-        PZ = Z + oz * vs
+        i = k // (sub * sub)
+        j = (k // sub) % sub
+        l = k % sub
         lsum = 0.0
         lmin = 1e300
         lmax = 0.0
         for m in range(ncam):
             c = cams[m]
-            x, y, z = cam_point(R, t, c, PX, PY, PZ)
+            x = terms[m, 0, 0, i] + terms[m, 0, 1, j] + terms[m, 0, 2, l] + t[c, 0]
+            y = terms[m, 1, 0, i] + terms[m, 1, 1, j] + terms[m, 1, 2, l] + t[c, 1]
+            z = terms[m, 2, 0, i] + terms[m, 2, 1, j] + terms[m, 2, 2, l] + t[c, 2]
             u, v = to_pixel(intr, ortho, c, x, y, z)
             r, g, b = bilinear(images, c, u, v, size[c, 0], size[c, 1])
             if chroma:
@@ -383,7 +426,7 @@ def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, ma
             cols[m, 0] = r
             cols[m, 1] = g
             cols[m, 2] = b
-        var, m0, m1, m2 = trimmed_variance(cols, ncam, trim)
+        var, m0, m1, m2 = trimmed_variance_into(cols, ncam, trim, keep)
         if chroma:
             lm = lsum / ncam
             sd = math.sqrt(var) * lm
@@ -404,7 +447,6 @@ def _consistency_points(X, Y, Z, vs, active, R, t, intr, ortho, size, images, ma
         if best_sd <= accept:
             break
     return ncam, best_sd, br, bg, bb
-
 
 
 @numba.njit(cache=True, nogil=True)

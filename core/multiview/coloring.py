@@ -18,13 +18,15 @@ footprint pixel: see ``_photo.consistency``); then the footprints of the kept vo
 set in the occlusion maps, which hides what lies behind them from the later layers.
 """
 
+import math
+
 import numba
 import numpy as np
 from numba import prange
 
 from ..errors import InputError
 from ..progress import check_cancelled, report, subrange
-from ._photo import consistency, mark
+from ._photo import consistency, mark, points_consistency, points_scratch
 from ._project import bit_planes
 
 #: Layer thickness in voxel edge lengths (thin layers limit occlusion within one layer).
@@ -45,30 +47,131 @@ def hull_facets(points, scale):
     return np.ascontiguousarray(ConvexHull(q).equations, np.float64)
 
 
+#: Voxels per block of ``_hull_distance``: facets that cannot be the largest anywhere in a
+#: block's bounding box are left out of its voxels' maxima.
+HULL_BLOCK = 1024
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def _hull_distance(ijk, origin, vs, eq, out):
-    for m in prange(ijk.shape[0]):
-        X = origin[0] + ijk[m, 0] * vs
-        Y = origin[1] + ijk[m, 1] * vs
-        Z = origin[2] + ijk[m, 2] * vs
-        best = -1e300
-        for k in range(eq.shape[0]):
-            d = eq[k, 0] * X + eq[k, 1] * Y + eq[k, 2] * Z + eq[k, 3]
-            if d > best:
-                best = d
-        out[m] = best
+    """``out[m] = max_k (eq[k, :3] . X_m + eq[k, 3])`` at the centres of voxels ``ijk`` (m, 3).
+
+    Per block of ``HULL_BLOCK`` consecutive voxels, a facet whose largest value over the
+    block's bounding box (at a corner, the function being linear) lies below the smallest
+    value there of some other facet is never the maximum in the block and is skipped; the
+    others are evaluated exactly as without the pruning, so ``out`` is the same to the bit.
+    """
+    nf = eq.shape[0]
+    nb = (ijk.shape[0] + HULL_BLOCK - 1) // HULL_BLOCK
+    # far above the rounding of a facet value (a few 1e-16 of the scene size)
+    margin = 1e-6 * vs
+    for blk in prange(nb):
+        a = blk * HULL_BLOCK
+        b = min(a + HULL_BLOCK, ijk.shape[0])
+        lo = np.empty(3)
+        hi = np.empty(3)
+        for ax in range(3):
+            mn = ijk[a, ax]
+            mx = ijk[a, ax]
+            for m in range(a, b):
+                mn = min(mn, ijk[m, ax])
+                mx = max(mx, ijk[m, ax])
+            lo[ax] = origin[ax] + mn * vs
+            hi[ax] = origin[ax] + mx * vs
+        fmin = np.empty(nf)
+        fmax = np.empty(nf)
+        floor_all = -1e300
+        for k in range(nf):
+            c0 = eq[k, 3]
+            c1 = eq[k, 3]
+            for ax in range(3):
+                e0 = eq[k, ax] * lo[ax]
+                e1 = eq[k, ax] * hi[ax]
+                c0 += min(e0, e1)
+                c1 += max(e0, e1)
+            fmin[k] = c0
+            fmax[k] = c1
+            floor_all = max(floor_all, c0)
+        active = np.empty(nf, np.int64)
+        na = 0
+        for k in range(nf):
+            if fmax[k] >= floor_all - margin:
+                active[na] = k
+                na += 1
+        for m in range(a, b):
+            X = origin[0] + ijk[m, 0] * vs
+            Y = origin[1] + ijk[m, 1] * vs
+            Z = origin[2] + ijk[m, 2] * vs
+            best = -1e300
+            for q in range(na):
+                k = active[q]
+                d = eq[k, 0] * X + eq[k, 1] * Y + eq[k, 2] * Z + eq[k, 3]
+                if d > best:
+                    best = d
+            out[m] = best
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _grid_ijk(nx, ny, nz):
+    """Indices (nx * ny * nz, 3) int32 of every voxel in C order (as ``np.indices``)."""
+    ijk = np.empty((nx * ny * nz, 3), np.int32)
+    for i in prange(nx):
+        for j in range(ny):
+            base = (i * ny + j) * nz
+            for l in range(nz):
+                ijk[base + l, 0] = i
+                ijk[base + l, 1] = j
+                ijk[base + l, 2] = l
+    return ijk
+
+
+@numba.njit(cache=True, nogil=True)
+def _layer_order(f, fmin, thickness):
+    """Layer of each voxel ``floor((f - fmin) / thickness)`` and the voxels sorted by layer
+    (stable: a counting sort, the order of ``np.argsort(kind="stable")``).
+
+    Returns
+    -------
+    order : (m,) int64
+    starts : (layers + 1,) int64
+        Voxels ``order[starts[l]:starts[l + 1]]`` form layer l.
+    """
+    n = f.shape[0]
+    layer = np.empty(n, np.int64)
+    nl = 0
+    for m in range(n):
+        layer[m] = int(math.floor((f[m] - fmin) / thickness))
+        nl = max(nl, layer[m] + 1)
+    starts = np.zeros(nl + 1, np.int64)
+    for m in range(n):
+        starts[layer[m] + 1] += 1
+    for q in range(nl):
+        starts[q + 1] += starts[q]
+    pos = starts[:nl].copy()
+    order = np.empty(n, np.int64)
+    for m in range(n):
+        order[pos[layer[m]]] = m
+        pos[layer[m]] += 1
+    return order, starts
 
 
 @numba.njit(cache=True, nogil=True)
 def _eval_voxel(m, ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits, use_sil,
                 threshold, min_views, allcams, kept, colors, nvis, best, chroma, max_ratio, centers,
-                relative, trim, sub):
+                relative, trim, sub, scratch):
     X = origin[0] + ijk[m, 0] * vs
     Y = origin[1] + ijk[m, 1] * vs
     Z = origin[2] + ijk[m, 2] * vs
-    nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size, images,
-                                   masks, bits, use_sil, best, chroma, max_ratio, centers, 0.0,
-                                   0.0, 0.0, -1.0, relative, trim, sub, threshold)
+    if sub > 0:
+        cams, cols, keep, terms = scratch
+        nv, sd, r, g, bl = points_consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size,
+                                              images, masks, bits, use_sil, chroma, max_ratio,
+                                              centers, 0.0, 0.0, 0.0, -1.0, relative, trim,
+                                              sub, threshold, cams, cols, keep, terms)
+    else:
+        nv, sd, r, g, bl = consistency(X, Y, Z, vs, allcams, R, t, intr, ortho, size, images,
+                                       masks, bits, use_sil, best, chroma, max_ratio, centers,
+                                       0.0, 0.0, 0.0, -1.0, relative, trim, sub, threshold)
     nvis[m] = max(nv, 0)
     if nv >= min_views and sd <= threshold:
         kept[m] = 1
@@ -91,28 +194,42 @@ def _sweep_layers(l0, l1, starts, order, ijk, origin, vs, R, t, intr, ortho, siz
                   masks, bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
                   chroma, max_ratio, centers, relative, trim, sub):
     """Layers l0 .. l1 - 1 one after the other, serially (small layers)."""
+    scratch = points_scratch(R.shape[0], max(sub, 1))
     for layer in range(l0, l1):
         a = starts[layer]
         b = starts[layer + 1]
         for q in range(a, b):
             _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks,
                         bits, use_sil, threshold, min_views, allcams, kept, colors, nvis, best,
-                        chroma, max_ratio, centers, relative, trim, sub)
+                        chroma, max_ratio, centers, relative, trim, sub, scratch)
         for c in range(R.shape[0]):
             _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
 
+#: Voxels of a large layer are handed to the threads in blocks of this many, round robin:
+#: neighbouring voxels (which sample the same image regions) stay on one thread, while the
+#: occluded and the visible parts of a layer spread over all threads.
+BLOCK = 256
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
-def _sweep_layer_parallel(layer, starts, order, ijk, origin, vs, R, t, intr, ortho, size,
-                          images, masks, bits, use_sil, threshold, min_views, allcams, kept,
-                          colors, nvis, best, chroma, max_ratio, centers, relative, trim, sub):
-    """One large layer: voxels in parallel, then the marks in parallel over cameras."""
+def _sweep_layer_parallel(layer, nthreads, starts, order, ijk, origin, vs, R, t, intr, ortho,
+                          size, images, masks, bits, use_sil, threshold, min_views, allcams,
+                          kept, colors, nvis, best, chroma, max_ratio, centers, relative, trim,
+                          sub):
+    """One large layer: voxels in parallel over ``nthreads`` threads (one scratch set each),
+    then the marks in parallel over cameras."""
     a = starts[layer]
     b = starts[layer + 1]
-    for q in prange(a, b):
-        _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks, bits,
-                    use_sil, threshold, min_views, allcams, kept, colors, nvis, best, chroma,
-                    max_ratio, centers, relative, trim, sub)
+    nblocks = (b - a + BLOCK - 1) // BLOCK
+    nthreads = max(1, min(nthreads, nblocks))
+    for th in prange(nthreads):
+        scratch = points_scratch(R.shape[0], max(sub, 1))
+        for blk in range(th, nblocks, nthreads):
+            for q in range(a + blk * BLOCK, min(a + (blk + 1) * BLOCK, b)):
+                _eval_voxel(order[q], ijk, origin, vs, R, t, intr, ortho, size, images, masks,
+                            bits, use_sil, threshold, min_views, allcams, kept, colors, nvis,
+                            best, chroma, max_ratio, centers, relative, trim, sub, scratch)
     for c in prange(R.shape[0]):
         _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
@@ -178,7 +295,7 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
     origin = np.asarray(origin, np.float64)
     vs = float(voxel_size)
     if candidates is None:
-        ijk = np.indices(dims, dtype=np.int32).reshape(3, -1).T.copy()
+        ijk = _grid_ijk(*dims)
     else:
         ijk = np.argwhere(np.asarray(candidates, bool)).astype(np.int32)
     if len(ijk) == 0:
@@ -195,11 +312,8 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
             "visibility). Put every camera on one side of the object, e.g. a ring above it "
             "(elevation high enough that the cameras' plane clears the object top), or use "
             "space_carving, which handles cameras all around")
-    layer = np.floor((f - f.min()) / (LAYER * vs)).astype(np.int64)
-    nl = int(layer.max()) + 1
-    order = np.argsort(layer.astype(np.int16 if nl < 32000 else np.int32), kind="stable")
-    starts = np.zeros(nl + 1, np.int64)
-    np.cumsum(np.bincount(layer, minlength=nl), out=starts[1:])
+    order, starts = _layer_order(f, float(f.min()), LAYER * vs)
+    nl = len(starts) - 1
     h, w = views.masks.shape[1:]
     bits = bit_planes(views.n, h, w)
     kept = np.zeros(len(ijk), np.uint8)
@@ -208,6 +322,7 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
     allcams = np.ones(views.n, np.uint8)
     R, t, intr, ortho, size = views.cams()
     sizes = np.diff(starts)
+    nthreads = numba.get_num_threads()
     args = (starts, order, ijk, origin, vs, R, t, intr, ortho, size, views.images, views.masks,
             bits, bool(use_silhouettes), float(threshold), int(min_views), allcams, kept, cols,
             nvis, bool(best_match), bool(chroma), float(max_ratio),
@@ -222,7 +337,7 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
             report(progress, layer / nl, f"voxel colouring: layer {layer} of {nl}")
             next_report = layer + step
         if sizes[layer] > PARALLEL_LAYER:
-            _sweep_layer_parallel(layer, *args)
+            _sweep_layer_parallel(layer, nthreads, *args)
             layer += 1
         else:
             end = layer

@@ -125,3 +125,86 @@ def test_voxels_and_their_mesh_import_as_two_objects(empty_scene, hull):
     assert child.parent == obj and len(child.data.polygons) == len(grid.extras["mesh"].faces)
     assert len(obj.data.vertices) == int(grid.surface_mask().sum())
     assert importers.COLOR_ATTRIBUTE in child.data.attributes
+
+
+def _turntable_poses(root, target, indices):
+    """World matrices (camera, lights) of the turntable's frames ``indices``, from the capture's
+    own frame application; the scene is put back afterwards."""
+    import bpy
+    from scanlab.addon import rigs
+    from scanlab.addon.capture import SceneState, _apply_frame
+    frames = rigs.rig_module("turntable").frames(root)
+    out = []
+    for i in indices:
+        state = SceneState()
+        try:
+            _apply_frame(bpy.context.scene, state, root, frames[i], target)
+            out.append((np.array(frames[i]["camera"].matrix_world),
+                        [np.array(light.matrix_world) for light in rigs.rig_lights(root)]))
+        finally:
+            state.restore()
+            bpy.context.view_layer.update()
+    return out
+
+
+
+def test_turntable_lights_turn_with_the_object_or_stay_by_the_camera(tmp_path):
+    """lights_turn_with_object: the lights keep their pose relative to the object at every table
+    angle (light box); off, they keep it relative to the camera, as in the lab. The capture's
+    cameras and masks are the same either way. Two captures of 4 views at 32x24, 1 sample."""
+    import bpy
+    from scanlab.addon import assets, rigs, scene
+    from scanlab.addon.capture import capture_rig
+    scene.reset_scene()
+    target = assets.build_asset("sphere")
+    captures = {}
+    for turn in (True, False):
+        root = rigs.add_rig("turntable", target, views=4, elevation_deg=25.0, resolution_x=32,
+                            resolution_y=24, samples=1, lights_turn_with_object=turn)
+        bpy.context.view_layer.update()
+        rest = [np.array(light.matrix_world) for light in rigs.rig_lights(root)]
+        assert len(rest) == 2  # key and fill
+        obj = np.array(target.matrix_world)
+        (cam0, lights0), (cam1, lights1) = _turntable_poses(root, target, [0, 1])  # 0, 90 deg
+        in_object = [[np.linalg.inv(obj) @ m for m in ls] for ls in (lights0, lights1)]
+        in_camera = [[np.linalg.inv(c) @ m for m in ls]
+                     for c, ls in ((cam0, lights0), (cam1, lights1))]
+        # the camera turned by -90 degrees about the vertical axis through the object's centre
+        centre = np.array(root.matrix_world)[:3, 3]
+        rot = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+        np.testing.assert_allclose(cam1[:3, 3] - centre, rot @ (cam0[:3, 3] - centre), atol=1e-5)
+        same, other = (in_object, in_camera) if turn else (in_camera, in_object)
+        for a, b in zip(*same):
+            np.testing.assert_allclose(a, b, atol=1e-5)
+        assert all(np.abs(a[:3, 3] - b[:3, 3]).max() > 0.1 for a, b in zip(*other))
+        if not turn:  # turned by the camera's own rotation
+            for m0, m1 in zip(lights0, lights1):
+                np.testing.assert_allclose(m1[:3, 3] - centre, rot @ (m0[:3, 3] - centre),
+                                           atol=1e-5)
+                np.testing.assert_allclose(m1[:3, :3], rot @ m0[:3, :3], atol=1e-6)
+        for light, m in zip(rigs.rig_lights(root), rest):  # the scene is left as it was
+            np.testing.assert_allclose(np.array(light.matrix_world), m, atol=1e-7)
+
+        cap = Capture.load(capture_rig(root, str(tmp_path / f"capture_{turn}")))
+        assert cap.rig_params["lights_turn_with_object"] is turn
+        assert [f.get("lights_azimuth_deg") for f in cap.frames] == \
+            ([None] * 4 if turn else [-0.0, -90.0, -180.0, -270.0])
+        np.testing.assert_allclose([c.center for c in cap.cameras[:2]],
+                                   [cam0[:3, 3], cam1[:3, 3]], atol=1e-5)
+        # the capture records the lights at rest (angle 0), and the scene keeps them there
+        np.testing.assert_allclose([light["position"] for light in cap.lights],
+                                   [m[:3, 3] for m in rest], atol=1e-5)
+        for light, m in zip(rigs.rig_lights(root), rest):
+            np.testing.assert_allclose(np.array(light.matrix_world), m, atol=1e-7)
+        captures[turn] = cap
+    a, b = captures[True], captures[False]
+    for ca, cb in zip(a.cameras, b.cameras):
+        assert ca.name == cb.name
+        np.testing.assert_allclose(ca.K, cb.K, atol=1e-9)
+        np.testing.assert_allclose(ca.R, cb.R, atol=1e-9)
+        np.testing.assert_allclose(ca.t, cb.t, atol=1e-9)
+        mask = a.gt(ca.name, "mask")
+        assert mask.sum() > 50 and np.array_equal(mask, b.gt(ca.name, "mask"))
+    # lit from elsewhere at 90 degrees (no change at 0: the lights start at their rest pose)
+    assert np.array_equal(a.image(0), b.image(0))
+    assert np.abs(a.image(1) - b.image(1)).mean() > 0.01 * a.image(1).mean()
