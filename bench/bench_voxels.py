@@ -12,7 +12,6 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 
 import numpy as np  # noqa: E402
 
-from scanlab.core.multiview.coloring import color_voxels  # noqa: E402
 from scanlab.core.multiview.grid import grid_from_bounds  # noqa: E402
 from scanlab.core.multiview.silhouette import carve_silhouettes  # noqa: E402
 from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noqa: E402
@@ -78,18 +77,7 @@ def main():
             print(f"  {res}^3 classic      numpy   {t:7.3f} s {_cpu()} (agreement "
                   f"{np.mean(ref == occ.astype(bool)):.5f})")
     print("voxel colouring, 21 views of 320x240 above the object (target: 7.6 M voxels < 10 s)")
-    cap = synthetic_capture(scene, rings=((21, 45.0),), width=320, height=240)
-    views = load_views(cap)
-    origin, vs, dims = grid_from_bounds(*cap.bounds, 200, 0.05)
-    n = int(np.prod(dims))
-    for sil in (True, False):
-        def run():
-            cand = carve_silhouettes(views, origin, vs, dims, conservative=False) if sil else None
-            return color_voxels(views, origin, vs, dims, cand, 0.07, 2, sil, True, False,
-                                relative=True, trim=0.25)
-        t, (occ, _, info) = _best(run, repeat=1)
-        print(f"  {dims} = {n / 1e6:.2f} M voxels, silhouettes {'on ' if sil else 'off'}: "
-              f"{t:7.3f} s {_cpu()}, {info['tested']} photo-tested, {int(occ.sum())} coloured")
+    bench_coloring(SpherePit(pit_radius=0.5))
     print("space carving, 24 views of 160x120 on two rings")
     from scanlab.core import registry
     cap = synthetic_capture(SpherePit(pit_radius=0.6, pit_center=(0.0, 0.0, 1.0)),
@@ -100,6 +88,27 @@ def main():
         print(f"  {res}^3: {t:7.3f} s {_cpu()}, {g.extras['passes']} passes, carved "
               f"{g.extras['carved']}")
     bench_import()
+
+
+def bench_coloring(scene, resolution=200):
+    """The registered ``voxel_coloring`` as users run it (its defaults: 27 sub-points per
+    voxel), beside the footprint test of Seitz and Dyer (``sub_points=0``, the former line of
+    this bench), alternately in one run; silhouettes on (the default: only voxels inside every
+    silhouette are photo-tested) and off (every voxel is)."""
+    from scanlab.core import registry
+    cap = synthetic_capture(scene, rings=((21, 45.0),), width=320, height=240)
+    m = registry.get("voxel_coloring")
+    cases = (("defaults (sub_points=3)", {}),
+             ("footprints (sub_points=0, threshold 0.07)", {"sub_points": 0, "threshold": 0.07}))
+    for sil in (True, False):
+        for label, overrides in cases:
+            params = m.resolve({"resolution": resolution, "use_silhouettes": sil, **overrides})
+            t, g = _best(lambda: m.run(cap, params), repeat=1)
+            n = int(g.occupancy.size)
+            tested = g.extras["candidates"]  # every voxel with silhouettes off
+            print(f"  {g.occupancy.shape} = {n / 1e6:.2f} M voxels, silhouettes "
+                  f"{'on ' if sil else 'off'}, {label:41s} {t:7.3f} s {_cpu()}, {tested} "
+                  f"photo-tested, {int(g.occupancy.sum())} coloured")
 
 
 def bench_import(target=1_000_000):

@@ -68,14 +68,16 @@ def trimmed_variance_into(cols, n, trim, keep):
             far = -1
             fd = -1.0
             for k in range(n):
-                if keep[k]:
-                    d0 = cols[k, 0] - m0
-                    d1 = cols[k, 1] - m1
-                    d2 = cols[k, 2] - m2
-                    d = d0 * d0 + d1 * d1 + d2 * d2
-                    if d > fd:
-                        fd = d
-                        far = k
+                d0 = cols[k, 0] - m0
+                d1 = cols[k, 1] - m1
+                d2 = cols[k, 2] - m2
+                d = d0 * d0 + d1 * d1 + d2 * d2
+                # selects rather than branches (the farthest row is unpredictable); a row
+                # left out scores -2, below any kept row, and ties keep the first row
+                d = d if keep[k] else -2.0
+                further = d > fd
+                far = k if further else far
+                fd = d if further else fd
             keep[far] = 0
             nk -= 1
             s0 -= cols[far, 0]

@@ -14,8 +14,12 @@ pixel) give the voxel's colour in that camera, and the voxel is kept and coloure
 when at least ``min_views`` cameras see it and the standard deviation of its colours over
 those cameras is at most ``threshold`` (by default relative to the voxel's brightness, with
 the farthest quarter of the cameras left out as outliers and each camera judged by its best
-footprint pixel: see ``_photo.consistency``); then the footprints of the kept voxels are
-set in the occlusion maps, which hides what lies behind them from the later layers.
+footprint pixel: see ``_photo.consistency``; with ``sub_points`` n, the registered method's
+default 3, the most consistent of n^3 points spread through the voxel, bilinear samples, the
+centre first and the search ended at the first point that passes); then the footprints of the
+kept voxels are set in the occlusion maps, which hides what lies behind them from the later
+layers. Within a layer the voxels are independent, so they run in parallel in blocks with
+per-thread scratch arrays, with the same result in any order.
 """
 
 import math
@@ -234,6 +238,22 @@ def _sweep_layer_parallel(layer, nthreads, starts, order, ijk, origin, vs, R, t,
         _mark_layer(c, a, b, order, ijk, origin, vs, R, t, intr, ortho, size, bits, kept)
 
 
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _scatter(ijk, kept, cols, nvis, occ, dense, nv):
+    """Per-voxel results of the sweep (m,) into the grids: ``occ`` and ``dense`` where
+    ``kept``, ``nv`` = ``nvis`` clipped to 255 everywhere tested."""
+    for m in prange(ijk.shape[0]):
+        i = ijk[m, 0]
+        j = ijk[m, 1]
+        l = ijk[m, 2]
+        nv[i, j, l] = min(nvis[m], 255)
+        if kept[m]:
+            occ[i, j, l] = True
+            dense[i, j, l, 0] = cols[m, 0]
+            dense[i, j, l, 1] = cols[m, 1]
+            dense[i, j, l, 2] = cols[m, 2]
+
+
 #: Layers with more voxels than this run in parallel; smaller ones serially (a parallel
 #: region costs a thread wake-up, which dominates for small layers on a busy machine).
 PARALLEL_LAYER = 20000
@@ -349,10 +369,7 @@ def color_voxels(views, origin, voxel_size, dims, candidates=None, threshold=0.1
     occ = np.zeros(dims, bool)
     dense = np.zeros(dims + (3,), np.float32)
     nv = np.zeros(dims, np.uint8)
-    sel = kept.astype(bool)
-    occ[tuple(ijk[sel].T)] = True
-    dense[tuple(ijk[sel].T)] = cols[sel]
-    nv[tuple(ijk.T)] = np.minimum(nvis, 255)
+    _scatter(ijk, kept, cols, nvis, occ, dense, nv)
     report(progress, 1.0, "voxel colouring: done")
     return occ, dense, {"tested": int(len(ijk)), "layers": nl, "n_visible": nv}
 
