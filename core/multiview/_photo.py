@@ -25,6 +25,25 @@ MARK = 0.8660254037844386
 DARK = 0.01
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _faces(centers, c, X, Y, Z, nx, ny, nz, cos_min):
+    """Whether camera ``c`` sees the surface of normal ``n`` at ``X`` within the angle of
+    cosine ``cos_min`` (the cameras behind a carved surface cannot judge it)."""
+    dx = centers[c, 0] - X
+    dy = centers[c, 1] - Y
+    dz = centers[c, 2] - Z
+    return not (nx * dx + ny * dy + nz * dz < cos_min * math.sqrt(dx * dx + dy * dy + dz * dz))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _chromaticity(r, g, b):
+    """Brightness (mean of the channels) and the colour divided by it: the colour test of the
+    brightness-relative (shading-invariant) mode."""
+    lum = (r + g + b) / 3.0
+    k = 1.0 / max(lum, 1e-6)
+    return lum, r * k, g * k, b * k
+
+
 @numba.njit(cache=True, nogil=True)
 def trimmed_variance(cols, n, trim):
     """Mean colour and variance of ``cols[:n]`` (n, 3) after leaving out the ``int(trim * n)``
@@ -185,12 +204,8 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
         x, y, z = cam_point(R, t, c, X, Y, Z)
         if ortho[c] == 0 and z <= 0.5 * vs:
             continue
-        if use_normal:
-            dx = centers[c, 0] - X
-            dy = centers[c, 1] - Y
-            dz = centers[c, 2] - Z
-            if nx * dx + ny * dy + nz * dz < cos_min * math.sqrt(dx * dx + dy * dy + dz * dz):
-                continue
+        if use_normal and not _faces(centers, c, X, Y, Z, nx, ny, nz, cos_min):
+            continue
         u, v = to_pixel(intr, ortho, c, x, y, z)
         w = size[c, 0]
         h = size[c, 1]
@@ -238,14 +253,10 @@ def consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, masks, bit
             spans[c, 3] = b1
             seen[c] = 1
         if chroma:
-            lum = (r + g + b) / 3.0
+            lum, r, g, b = _chromaticity(r, g, b)
             lsum += lum
             lmin = min(lmin, lum)
             lmax = max(lmax, lum)
-            k = 1.0 / max(lum, 1e-6)
-            r *= k
-            g *= k
-            b *= k
         s0 += r
         s1 += g
         s2 += b
@@ -365,12 +376,8 @@ def points_consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, mas
         x, y, z = cam_point(R, t, c, X, Y, Z)
         if ortho[c] == 0 and z <= vs:
             continue
-        if use_normal:
-            dx = centers[c, 0] - X
-            dy = centers[c, 1] - Y
-            dz = centers[c, 2] - Z
-            if nx * dx + ny * dy + nz * dz < cos_min * math.sqrt(dx * dx + dy * dy + dz * dz):
-                continue
+        if use_normal and not _faces(centers, c, X, Y, Z, nx, ny, nz, cos_min):
+            continue
         u, v = to_pixel(intr, ortho, c, x, y, z)
         pu = int(math.floor(u + 0.5))
         pv = int(math.floor(v + 0.5))
@@ -417,14 +424,10 @@ def points_consistency(X, Y, Z, vs, active, R, t, intr, ortho, size, images, mas
             u, v = to_pixel(intr, ortho, c, x, y, z)
             r, g, b = bilinear(images, c, u, v, size[c, 0], size[c, 1])
             if chroma:
-                lum = (r + g + b) / 3.0
+                lum, r, g, b = _chromaticity(r, g, b)
                 lsum += lum
                 lmin = min(lmin, lum)
                 lmax = max(lmax, lum)
-                f = 1.0 / max(lum, 1e-6)
-                r *= f
-                g *= f
-                b *= f
             cols[m, 0] = r
             cols[m, 1] = g
             cols[m, 2] = b
