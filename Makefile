@@ -1,5 +1,9 @@
 # ScanLab: make setup | demo | test | bench | extension
-PYTHON ?= python3.11
+# The main venv runs the newest Blender LTS (bpy 5.2, Python 3.13). Python 3.13 is found on PATH,
+# then under pyenv (these machines keep it there without putting it on PATH).
+PYTHON_VERSION := 3.13
+PYTHON ?= $(shell for p in python$(PYTHON_VERSION) $$(pyenv root 2>/dev/null)/versions/$(PYTHON_VERSION)*/bin/python$(PYTHON_VERSION) $$HOME/.pyenv/versions/$(PYTHON_VERSION)*/bin/python$(PYTHON_VERSION) /usr/bin/python$(PYTHON_VERSION); do "$$p" -c 'import sys; assert sys.version_info[:2] == ($(subst .,$(comma),$(PYTHON_VERSION)))' >/dev/null 2>&1 && { echo "$$p"; break; }; done)
+comma := ,
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -11,7 +15,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml requirements.txt
-	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (Python 3.11, as the bpy 5.0.1 wheel requires)"; exit 1; }
+	@test -n "$(PYTHON)" || { echo "need Python $(PYTHON_VERSION) (the bpy 5.2 wheel requires it): put python$(PYTHON_VERSION) on PATH or install it with pyenv"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip "setuptools>=68"
 	$(PY) -m pip install -q -r requirements.txt
@@ -36,15 +40,18 @@ bench: setup
 	@ldconfig -p | grep -q libusb-1.0 || { command -v apt-get >/dev/null && (apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null)); } || echo "libusb-1.0-0 missing: the Open3D comparisons will be skipped"
 	$(PY) -m bench $(BENCH)
 
+# Blender's own extension tool, inside the bpy wheel
+BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python*/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
+
 extension: setup
 	mkdir -p dist
-	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py build --source-dir . --output-dir dist
+	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
 
 # the zip with the wheels of numba, OpenCV, scikit-image, xatlas and scipy for one platform
 # (PLATFORM=linux-x64|windows-x64|macos-arm64), for a Blender whose Python lacks them
 PLATFORM ?= linux-x64
 extension-wheels: setup
-	$(PY) tools/extension_wheels.py --platform $(PLATFORM) --out dist --blender-ext $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+	$(PY) tools/extension_wheels.py --platform $(PLATFORM) --out dist --blender-ext $(BLENDER_EXT)
 
 clean:
 	rm -rf out dist build .cache .pytest_cache

@@ -9,27 +9,27 @@ __all__ = ["stereo", "scan", "capture", "reconstruct", "register", "unregister"]
 
 
 def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, **params):
-    """Disparity of a rectified pair; see :func:`scanlab.api.stereo`."""
-    from .api import stereo as _stereo
+    """Disparity of a rectified pair; see :func:`scanlab.jobs.api.stereo`."""
+    from .jobs.api import stereo as _stereo
     return _stereo(left, right, method=method, max_disparity=max_disparity,
                    min_disparity=min_disparity, **params)
 
 
 def scan(obj, rig="stereo", method="ssd", out=None, **kwargs):
-    """Capture ``obj`` with ``rig`` and reconstruct it; see :func:`scanlab.api.scan`."""
-    from .api import scan as _scan
+    """Capture ``obj`` with ``rig`` and reconstruct it; see :func:`scanlab.jobs.api.scan`."""
+    from .jobs.api import scan as _scan
     return _scan(obj, rig=rig, method=method, out=out, **kwargs)
 
 
 def capture(obj, rig="stereo", out=None, **kwargs):
-    """Render a capture folder of ``obj``; see :func:`scanlab.api.capture`."""
-    from .api import capture as _capture
+    """Render a capture folder of ``obj``; see :func:`scanlab.jobs.api.capture`."""
+    from .jobs.api import capture as _capture
     return _capture(obj, rig=rig, out=out, **kwargs)
 
 
 def reconstruct(capture_dir, method="ssd", out=None, **kwargs):
-    """Reconstruct a capture folder; see :func:`scanlab.api.reconstruct`."""
-    from .api import reconstruct as _reconstruct
+    """Reconstruct a capture folder; see :func:`scanlab.jobs.api.reconstruct`."""
+    from .jobs.api import reconstruct as _reconstruct
     return _reconstruct(capture_dir, method=method, out=out, **kwargs)
 
 

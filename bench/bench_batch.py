@@ -63,8 +63,8 @@ name = "dp"
 # the scans of a plan one after another with api.scan (what a user does without batch)
 SCANS = """
 import os, sys
-from scanlab import api
-from scanlab.batch import load_plan
+from scanlab.jobs import api
+from scanlab.jobs.batch import load_plan
 plan, out = load_plan(sys.argv[1]), sys.argv[2]
 for r in plan["runs"]:
     c = plan["captures"][r["capture"]]
@@ -97,7 +97,7 @@ def _timed(cmd):
 
 
 def _batch(plan, out, workers):
-    times = _timed([sys.executable, "-m", "scanlab.cli", "batch", plan, "--out", out,
+    times = _timed([sys.executable, "-m", "scanlab.jobs.cli", "batch", plan, "--out", out,
                     "--workers", str(workers)])
     with open(os.path.join(out, "summary.csv"), newline="") as f:
         rows = list(csv.DictReader(f))

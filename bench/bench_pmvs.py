@@ -106,7 +106,7 @@ def _cycles():
     except ImportError:
         print("  (no bpy module: the Cycles cases are skipped)")
         return
-    from scanlab import api
+    from scanlab.jobs import api
     from scanlab.core.capture import Capture
     tmp = tempfile.mkdtemp(prefix="bench_pmvs_")
     try:

@@ -47,7 +47,7 @@ def shared_params():
 
 def save_result(result, folder):
     """Write ``result`` into ``folder`` as the command line does; returns the main file."""
-    from ..api import save_result as _save
+    from ..jobs.api import save_result as _save
     os.makedirs(folder, exist_ok=True)
     files = _save(result, folder)
     main = "result.ply" if "result.ply" in files or \
@@ -112,7 +112,7 @@ def save_atomically(result, folder, fused=None, overwrite=False):
 def _metrics(result, capture):
     """The command line's metrics (``surface``: accuracy / completeness, ``depth`` ...)."""
     try:
-        from ..api import evaluate_result
+        from ..jobs.api import evaluate_result
         return evaluate_result(result, capture)
     except ScanLabError:
         return {}
@@ -136,7 +136,7 @@ def compute(method, capture, params, fuse="NONE", texture=False, texture_size=10
     fused : tuple (Mesh, texture or None, metrics dict) or None
     """
     from ..core.progress import subrange
-    from ..fused_scan import resolve_options
+    from ..jobs.fused_scan import resolve_options
     options = resolve_options(capture.rig, None if fuse == "NONE" else fuse.lower(), texture,
                               1, texture_size, parse_assignments(fuse_params, "fuse_params"))
     if options is None:

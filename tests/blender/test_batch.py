@@ -18,8 +18,8 @@ import time
 import numpy as np
 import pytest
 
-from scanlab import api
-from scanlab.batch import THREADS_ENV, capture_task, load_plan, run_plan
+from scanlab.jobs import api
+from scanlab.jobs.batch import THREADS_ENV, capture_task, load_plan, run_plan
 from scanlab.core.errors import InputError, ScanLabError
 from scanlab.core.io.pfm import read_pfm
 
@@ -161,7 +161,7 @@ def test_summary_csv_and_html(first_run):
 
 
 def test_command_line_rerun_reports_up_to_date_and_failed_runs(first_run, capsys):
-    from scanlab.cli import main
+    from scanlab.jobs.cli import main
     code = main(["batch", str(first_run["plan"]), "--out", str(first_run["out"]),
                  "--workers", "0"])
     out = capsys.readouterr().out

@@ -76,7 +76,7 @@ def test_multibaseline_on_a_cycles_stereo_array(array_capture):
 
 
 def test_plane_sweep_fuses_a_cycles_ring(tmp_path_factory):
-    from scanlab import api
+    from scanlab.jobs import api
     cap = capture(tmp_path_factory, "ring", "sphere", views=12, resolution_x=96,
                   resolution_y=72, samples=4)
     m = registry.get("plane_sweep")

@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 
-from scanlab import api
+from scanlab.jobs import api
 from scanlab.core import registry
 from scanlab.core.capture import Capture
 from scanlab.core.errors import CancelledError

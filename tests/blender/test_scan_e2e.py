@@ -19,7 +19,7 @@ from scanlab.core.io.pfm import read_pfm
 from scanlab.core.io.ply import read_ply
 from scanlab.core.metrics import surface_distances
 
-SCANLAB = [sys.executable, "-m", "scanlab.cli"]
+SCANLAB = [sys.executable, "-m", "scanlab.jobs.cli"]
 
 
 @pytest.fixture(scope="module")

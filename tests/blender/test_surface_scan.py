@@ -21,7 +21,7 @@ pytestmark = pytest.mark.blender
 
 @pytest.fixture(scope="module")
 def fused(tmp_path_factory):
-    from scanlab import api
+    from scanlab.jobs import api
     out = tmp_path_factory.mktemp("surface_scan") / "tof_fused"
     summary = api.scan("sphere", rig="tof", method="tof", out=str(out), resolution=(96, 72),
                        samples=2, fuse="poisson", texture=True, texture_size=256,

@@ -10,7 +10,7 @@ import pytest
 
 from scanlab.core.io.pfm import read_pfm, write_pfm
 
-SCANLAB = [sys.executable, "-m", "scanlab.cli"]
+SCANLAB = [sys.executable, "-m", "scanlab.jobs.cli"]
 
 
 def run(*args, cwd=None):
@@ -19,7 +19,7 @@ def run(*args, cwd=None):
 
 
 def test_import_does_not_load_bpy():
-    code = "import sys, scanlab, scanlab.api, scanlab.core.registry as r; r.methods(); " \
+    code = "import sys, scanlab, scanlab.jobs.api, scanlab.core.registry as r; r.methods(); " \
            "print('bpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
@@ -135,7 +135,7 @@ def test_methods_reference_in_docs_is_current():
     """docs/methods.md is the --set reference the README points to: regenerate it with
     `scanlab methods --markdown > docs/methods.md` when a rig or method changes."""
     import pathlib
-    from scanlab.cli import methods_markdown
+    from scanlab.jobs.cli import methods_markdown
     doc = pathlib.Path(__file__).resolve().parents[2] / "docs" / "methods.md"
     assert doc.read_text() == methods_markdown()
 
@@ -173,7 +173,7 @@ def _stereo_capture_folder(folder):
 # written into the temporary output folder, so Ctrl-C lands inside the atomic folder.
 _SLOW_RECONSTRUCT = """
 import os, sys, time
-from scanlab import api, cli
+from scanlab.jobs import api, cli
 def slow(cap, m, values, folder, *a, **k):
     open(os.path.join(folder, "half-written.ply"), "w").write("ply")
     print("working", flush=True)

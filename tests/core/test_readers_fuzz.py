@@ -412,27 +412,27 @@ def _write_plan(folder, table, key, value):
                               ("methods", "name"), ("methods", "grid"), ("methods", "window")]),
        value=_toml_values)
 def test_batch_plan_with_wrong_types(tmp_path, where, value):
-    from scanlab.batch import load_plan
+    from scanlab.jobs.batch import load_plan
     _loads_or_scanlab_error(load_plan, _write_plan(tmp_path, *where, value))
 
 
 @pytest.mark.parametrize("key, value", [("label", False), ("rigs", False), ("rigs", [1])])
 def test_batch_plan_method_label_and_rigs_types(tmp_path, key, value):
-    from scanlab.batch import load_plan
+    from scanlab.jobs.batch import load_plan
     _loads_or_scanlab_error(load_plan, _write_plan(tmp_path, "methods", key, value))
 
 
 @FUZZ
 @given(text=st.text(max_size=300))
 def test_batch_plan_random_text(tmp_path, text):
-    from scanlab.batch import load_plan
+    from scanlab.jobs.batch import load_plan
     (tmp_path / "plan.toml").write_text(text, encoding="utf-8")
     with pytest.raises(ScanLabError):
         load_plan(tmp_path / "plan.toml")
 
 
 def test_batch_plan_that_is_not_utf8(tmp_path):
-    from scanlab.batch import load_plan
+    from scanlab.jobs.batch import load_plan
     (tmp_path / "plan.toml").write_bytes(b"\x80[[objects]]\n")
     with pytest.raises(ScanLabError, match="plan.toml"):
         load_plan(tmp_path / "plan.toml")

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from scanlab import cli
+from scanlab.jobs import cli
 from scanlab.core.io.exchange import read_colmap_cameras
 from scanlab.core.io.images import write_png
 from scanlab.core.sfm.colmap import read_colmap_points
@@ -118,7 +118,7 @@ def test_sfm_input_errors_are_one_line(tmp_path, capsys):
 
 
 def test_camera_paths_image_draws_both_paths_from_above():
-    from scanlab.demo import camera_paths_image
+    from scanlab.jobs.demo import camera_paths_image
     true = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]])
     rec = np.array([[0.0, 1.0, 1.0], [1.0, 1.0, 1.0], [np.nan] * 3])
     size, margin = 120, 10

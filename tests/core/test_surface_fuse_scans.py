@@ -142,8 +142,8 @@ def test_colour_views_picks_the_plain_frame():
 
 
 def test_scan_options_are_checked_before_anything_runs(tmp_path, capsys):
-    from scanlab.cli import main
-    from scanlab.fused_scan import resolve_options
+    from scanlab.jobs.cli import main
+    from scanlab.jobs.fused_scan import resolve_options
     assert resolve_options("stereo") is None
     opts = resolve_options("stereo", fuse="tsdf", fuse_params={"resolution": "96"})
     assert opts["views"] == 3 and opts["params"] == {"resolution": 96}
@@ -166,7 +166,7 @@ def test_scan_options_are_checked_before_anything_runs(tmp_path, capsys):
 
 def test_fusion_memory_is_checked_before_more_views(scans, monkeypatch):
     from scanlab.core.errors import MemoryLimitError
-    from scanlab.fused_scan import check_memory, resolve_options
+    from scanlab.jobs.fused_scan import check_memory, resolve_options
     cap = scans[1][0]
     check_memory(cap, resolve_options("tof", fuse="tsdf"))  # 128^3 fits the default limit
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "16")

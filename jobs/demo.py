@@ -11,11 +11,11 @@ import time
 
 import numpy as np
 
-from .core import registry
-from .core.capture import Capture
-from .core.io.atomic import atomic_folder
-from .core.progress import report as _report, subrange
-from .core.errors import ScanLabError
+from ..core import registry
+from ..core.capture import Capture
+from ..core.io.atomic import atomic_folder
+from ..core.progress import report as _report, subrange
+from ..core.errors import ScanLabError
 from .report import colorize, error_image, normals_image, save_figure, splat, write_report
 
 DEMO_ASSET = "demo"
@@ -24,9 +24,9 @@ DEMO_ASSET = "demo"
 def _stereo_section(folder, progress, quick):
     """Stereo rig on the demo object: every two-view method side by side."""
     from . import api
-    from .addon import assets, rigs, scene
-    from .addon.capture import capture_rig
-    from .addon.importers import import_result
+    from ..addon import assets, rigs, scene
+    from ..addon.capture import capture_rig
+    from ..addon.importers import import_result
 
     methods = [m for m in registry.methods(rig="stereo") if m.pair is not None]
     if quick:
@@ -146,7 +146,7 @@ def camera_paths_image(true_centres, recovered_centres, size=240, margin=12):
 def _normal_figures(folder, kind, name, result, cap):
     """A normal-map result's angular error against the ground truth (degrees, 0-10 on the
     turbo scale) and its albedo, when it has them."""
-    from .core.photometric import angular_error
+    from ..core.photometric import angular_error
     out = []
     ref = cap.camera()
     if cap.has_ground_truth(ref.name, "normals"):
@@ -167,8 +167,8 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
     ``methods`` named: names or ``(name, parameters)`` pairs); ``key`` names the section's
     folder and pictures (default: the rig kind)."""
     from . import api
-    from .addon import scene, rigs, assets
-    from .addon.capture import capture_rig
+    from ..addon import scene, rigs, assets
+    from ..addon.capture import capture_rig
 
     runs = [(m, {}) if isinstance(m, str) else m
             for m in (methods or [m.name for m in registry.methods(rig=kind)])]
@@ -208,7 +208,7 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
                                 [c.center for c in res.cameras]))))
         if res.kind == "cameras" and res.extras.get("tracks") is not None and \
                 not any(f[0].startswith("tracks") for f in figures):   # once per section
-            from .core.sfm.tracking import track_plot_image
+            from ..core.sfm.tracking import track_plot_image
             every = max(1, len(cap.frames) // 12)
             figures.append((f"tracks, sampled every {every} frames (red: long-lived)",
                             save_figure(folder, f"{key}_{name}_tracks", track_plot_image(
@@ -239,7 +239,7 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
 def _turned_camera(cam, center, angle_deg):
     """``cam`` turned by ``angle_deg`` about the vertical axis through ``center`` (a view the
     capture did not have)."""
-    from .core.camera import Camera
+    from ..core.camera import Camera
     a = np.radians(angle_deg)
     Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     c = np.asarray(center, np.float64)
@@ -252,7 +252,7 @@ def _surface_section(folder, progress, quick):
     """``scan --fuse poisson --texture``: a time-of-flight camera turned through four
     positions around the demo object, fused into one watertight mesh and textured."""
     from . import api
-    from .core.surface import render_textured
+    from ..core.surface import render_textured
     t0 = time.perf_counter()
     out = os.path.join(folder, "surface")
     summary = api.scan(DEMO_ASSET, rig="tof", method="tof", out=out, resolution=(160, 120),
@@ -263,7 +263,7 @@ def _surface_section(folder, progress, quick):
     mesh, tex = summary["fused"]["mesh"], summary["fused"]["texture"]
     cap = Capture.load(os.path.join(out, "capture"))
     cam = cap.camera()
-    from .core.surface import colour_views
+    from ..core.surface import colour_views
     original = colour_views(cap)[1][0]
     seen, _ = render_textured(mesh, tex, cam)
     centre = 0.5 * (cap.bounds[0] + cap.bounds[1])
@@ -355,7 +355,7 @@ RIG_SECTIONS = [
 
 
 def _sections():
-    from .addon import rigs
+    from ..addon import rigs
     out = [_stereo_section]
     buildable = set(rigs.builder_kinds())
     registered = {m.name for m in registry.methods()}
@@ -379,7 +379,7 @@ def _sections():
 def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
     """Run the demo and write ``out/report.html`` and ``out/scene.blend``; returns the report path."""
     from .api import _save_blend
-    from .addon import scene  # noqa: F401 - start Blender before the output folder exists
+    from ..addon import scene  # noqa: F401 - start Blender before the output folder exists
     t0 = time.perf_counter()
     with atomic_folder(out, overwrite=overwrite, what="demo folder") as tmp:
         sections = []

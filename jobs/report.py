@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from .core.io.images import linear_to_srgb, write_png
+from ..core.io.images import linear_to_srgb, write_png
 
 
 def colorize(values, lo=None, hi=None, invalid=(0.0, 0.0, 0.0)):
@@ -89,7 +89,7 @@ def write_report(path, title, sections, intro=""):
                 parts.append("<tr>" + "".join(f"<td>{_fmt(row.get(k, ''))}</td>" for k in keys) + "</tr>")
             parts.append("</table>")
     parts.append("</body></html>")
-    from .core.io.atomic import atomic_write_bytes
+    from ..core.io.atomic import atomic_write_bytes
     atomic_write_bytes(path, "\n".join(parts).encode("utf-8"))
     return path
 

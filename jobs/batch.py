@@ -65,9 +65,9 @@ import sys
 import threading
 import time
 
-from .core import registry
-from .core.errors import CaptureError, InputError, ScanLabError
-from .core.io.atomic import folder_lock
+from ..core import registry
+from ..core.errors import CaptureError, InputError, ScanLabError
+from ..core.io.atomic import folder_lock
 
 __all__ = ["load_plan", "run_plan", "write_summary", "run_folder_name"]
 
@@ -361,7 +361,7 @@ def _output_state(folder, expected_hash):
 
 
 def _write_meta(folder, kind, hash_, inputs, files, seconds, cpu_seconds, **extra):
-    from .core.io.atomic import atomic_write_bytes
+    from ..core.io.atomic import atomic_write_bytes
     meta = {"format": FORMAT, "kind": kind, "hash": hash_, "inputs": inputs, "files": files,
             "seconds": round(seconds, 3), "cpu_s": round(cpu_seconds, 3),
             "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -449,8 +449,8 @@ def capture_task(task, out, force=False):
         _forget_inherited_blender_paths()
         _fix_render_threads()
         from . import api
-        from .core.io.atomic import atomic_folder
-        from .core.io.images import write_png
+        from ..core.io.atomic import atomic_folder
+        from ..core.io.images import write_png
         with _BPY_LOCK:
             t0, cpu0 = time.perf_counter(), time.process_time()
             with atomic_folder(folder, overwrite=True, what="capture") as tmp:
@@ -460,7 +460,7 @@ def capture_task(task, out, force=False):
                 seconds = time.perf_counter() - t0
                 import bpy
                 render_threads = bpy.context.scene.render.threads  # what Cycles used
-                from .core.capture import Capture
+                from ..core.capture import Capture
                 cap = Capture.load(tmp)
                 frames = cap.frames_of(cap.camera().name) or range(len(cap.frames))
                 if len(frames):  # the summary's picture of the capture: its first image
@@ -498,8 +498,8 @@ def method_task(run, capture_info, out, force=False):
         if state == "foreign" and not force:
             return dict(info, error=_refuse_foreign(folder, meta))
         from . import api
-        from .core.capture import Capture
-        from .core.io.atomic import atomic_folder
+        from ..core.capture import Capture
+        from ..core.io.atomic import atomic_folder
         if not os.path.isfile(os.path.join(capture_info["folder"], "capture.json")):
             raise CaptureError(f"capture {capture_info['folder']} is not there on this worker: "
                                "--out must be a folder every worker sees at the same path "
@@ -538,8 +538,8 @@ def _read_metrics(folder):
 
 def _write_preview(folder, cap):
     """``preview.png``: the result's surface (result.ply) seen by the capture's first camera."""
-    from .core.io.images import write_png
-    from .core.io.ply import read_ply
+    from ..core.io.images import write_png
+    from ..core.io.ply import read_ply
     from .report import splat
     ply = os.path.join(folder, "result.ply")
     if not os.path.exists(ply):
@@ -843,7 +843,7 @@ def write_summary(out, results):
     (str, str)
         The two paths.
     """
-    from .core.io.atomic import atomic_write_bytes
+    from ..core.io.atomic import atomic_write_bytes
     rows = _rows(results)
     cols = _columns(rows)
     buf = io.StringIO()

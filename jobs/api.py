@@ -11,17 +11,17 @@ import time
 
 import numpy as np
 
-from .core import registry
-from .core.capture import Capture
-from .core.errors import InputError, RegistryError, ScanLabError
-from .core.io.atomic import atomic_folder
+from ..core import registry
+from ..core.capture import Capture
+from ..core.errors import InputError, RegistryError, ScanLabError
+from ..core.io.atomic import atomic_folder
 
 __all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
 
 
 def _as_image(a, what):
     if isinstance(a, (str, os.PathLike)):
-        from .core.io.images import read_image
+        from ..core.io.images import read_image
         a = read_image(a)
     a = np.asarray(a)
     if a.dtype == np.uint8:
@@ -126,7 +126,7 @@ def _check_object_spec(obj, object_name):
 
 
 def _build_scene(obj, rig, object_name, settings):
-    from .addon import rigs, scene
+    from ..addon import rigs, scene
     _check_object_spec(obj, object_name)
     scene.reset_scene()
     target = scene.load_object(obj, object_name=object_name)
@@ -164,7 +164,7 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
     if os.path.exists(out) and not overwrite:
         raise ScanLabError(f"capture {os.path.abspath(out)} already exists; choose another folder "
                            "or pass --force (overwrite=True) to replace it")
-    from .addon.capture import capture_rig
+    from ..addon.capture import capture_rig
     _, root = _build_scene(obj, rig, object_name, values)
     return capture_rig(root, out, overwrite=overwrite, progress=progress, cancelled=cancelled)
 
@@ -197,7 +197,7 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
         if options is None:
             summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
         else:
-            from .core.progress import subrange
+            from ..core.progress import subrange
             summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.0, 0.6),
                                     cancelled)
             fuse_and_save(tmp, summary, [(cap, summary)], options,
@@ -228,7 +228,7 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     dict
         As :func:`reconstruct`, and ``frames`` (the number of images read).
     """
-    from .core.io.exchange import read_image_sequence
+    from ..core.io.exchange import read_image_sequence
     if out is None:
         raise InputError("sfm: give an output folder (out=...)")
     m = registry.get(method)
@@ -272,7 +272,7 @@ def _save_previews(result, cap, folder):
     """PNG pictures beside the data files: disparity, depth error against the ground truth,
     a DSI slice, normal map. Returns the names written."""
     from .report import colorize, error_image, normals_image
-    from .core.io.images import write_png
+    from ..core.io.images import write_png
     written = []
     if result.kind == "depth":
         if result.disparity is not None:
@@ -288,7 +288,7 @@ def _save_previews(result, cap, folder):
             written.append("depth_error.png")
         dsi = result.extras.get("dsi")
         if dsi is not None:
-            from .core.stereo.postprocess import dsi_slice, save_dsi
+            from ..core.stereo.postprocess import dsi_slice, save_dsi
             save_dsi(os.path.join(folder, "dsi.npz"), dsi,
                      int(result.extras.get("min_disparity", 0)))
             write_png(os.path.join(folder, "dsi_row.png"), colorize(dsi_slice(dsi, row=dsi.shape[0] // 2)))
@@ -341,7 +341,7 @@ def save_result(result, folder):
 
 def evaluate_result(result, cap):
     """Accuracy of a result against the capture's ground truth (empty when there is none)."""
-    from .core.metrics import accuracy_completeness
+    from ..core.metrics import accuracy_completeness
     out = {}
     diag = cap.diagonal
     surface = cap.surface_points()
@@ -437,7 +437,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         raise InputError("scan: give an output folder (out=...)")
     from .fused_scan import capture_more_views, fuse_and_save, resolve_options
     options = resolve_options(rig, fuse, texture, views, texture_size, fuse_params)
-    from .core.progress import subrange
+    from ..core.progress import subrange
     m = registry.get(method)
     registry.rig(rig)
     m.check_rig(rig)
@@ -447,8 +447,8 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     _check_object_spec(obj, object_name)
     # import Blender before the output folder exists: an interrupt during bpy's start-up
     # must not leave a partial folder or a traceback
-    from .addon.capture import capture_rig
-    from .addon.importers import import_result
+    from ..addon.capture import capture_rig
+    from ..addon.importers import import_result
     with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
         t0 = time.perf_counter()
         _, root = _build_scene(obj, rig, object_name, settings)
@@ -481,7 +481,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
 
 def _save_blend(path):
     import bpy
-    from .addon.capture import blender_log_hidden
+    from ..addon.capture import blender_log_hidden
     with blender_log_hidden():
         bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False, copy=True)
     for extra in (path + "1",):

@@ -23,8 +23,8 @@ import json
 import os
 import time
 
-from .core.errors import InputError
-from .core.surface import FUSE_METHODS
+from ..core.errors import InputError
+from ..core.surface import FUSE_METHODS
 
 #: Rigs whose single capture already sees the object from all around: one view by default.
 ALL_AROUND_RIGS = ("turntable", "ring", "orbit")
@@ -102,10 +102,10 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
 def check_memory(capture, options):
     """MemoryLimitError before the other views are captured when the fusion volume of
     ``options`` over the object box of ``capture`` (view 0) would not fit."""
-    from .core.memory import check_allocation
-    from .core.surface.fuse import cap0_bounds
-    from .core.surface.poisson import CELL_BYTES
-    from .core.surface.tsdf import COLOR_BYTES, VOXEL_BYTES, fusion_grid_shape
+    from ..core.memory import check_allocation
+    from ..core.surface.fuse import cap0_bounds
+    from ..core.surface.poisson import CELL_BYTES
+    from ..core.surface.tsdf import COLOR_BYTES, VOXEL_BYTES, fusion_grid_shape
     params = options["params"]
     if options["fuse"] == "tsdf":
         box = cap0_bounds([capture])
@@ -130,11 +130,11 @@ def capture_more_views(root, folder, method, values, options, progress=None, can
     list of (Capture, dict)
         Per view its capture and the summary of :func:`api._run_and_save`.
     """
-    from .addon.capture import capture_rig
-    from .addon.views import turn_rig
+    from ..addon.capture import capture_rig
+    from ..addon.views import turn_rig
     from .api import _run_and_save
-    from .core.capture import Capture
-    from .core.progress import subrange
+    from ..core.capture import Capture
+    from ..core.progress import subrange
     n = options["views"]
     out = []
     if n > 1:
@@ -173,7 +173,7 @@ def fuse_and_save(folder, summary, views, options, progress=None, cancelled=None
         ``summary`` with ``fused`` (``mesh``, ``texture``) and the new files.
     """
     from .api import _json_default
-    from .core.surface import fuse_scans, write_textured
+    from ..core.surface import fuse_scans, write_textured
     caps = [c for c, _ in views]
     results = [s["result"] for _, s in views]
     mesh, tex, met = fuse_scans(results, caps, method=options["fuse"],
