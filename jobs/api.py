@@ -349,6 +349,10 @@ def evaluate_result(result, cap):
     if result.kind == "depth":
         pts = result.to_points().points
         cam = result.camera
+        if "min_disparity" in result.extras:   # two-view stereo: the range searched, resampled?
+            out["stereo"] = {"rectified": bool(result.extras.get("rectified")),
+                             "min_disparity": int(result.extras["min_disparity"]),
+                             "max_disparity": int(result.extras["max_disparity"])}
         if cap.has_ground_truth(cam.name, "depth"):
             gt = cap.gt(cam.name, "depth")
             valid = np.isfinite(gt)

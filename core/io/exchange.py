@@ -88,9 +88,9 @@ def _export_colmap(cap, folder):
     cams, imgs = ["# CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]"], \
         ["# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME", "# POINTS2D[] (none)"]
     for i, cam in enumerate(cap.cameras, start=1):
-        K = cam.K
-        cams.append(f"{i} PINHOLE {cam.width} {cam.height} {K[0, 0]!r} {K[1, 1]!r} "
-                    f"{K[0, 2] + 0.5!r} {K[1, 2] + 0.5!r}")
+        fx, fy, cx, cy = (float(v) for v in (cam.K[0, 0], cam.K[1, 1], cam.K[0, 2] + 0.5,
+                                             cam.K[1, 2] + 0.5))
+        cams.append(f"{i} PINHOLE {cam.width} {cam.height} {fx!r} {fy!r} {cx!r} {cy!r}")
         q = _rotation_to_quaternion(cam.R)
         imgs.append(f"{i} {' '.join(repr(float(v)) for v in q)} "
                     f"{' '.join(repr(float(v)) for v in cam.t)} {i} {cam.name}")
@@ -241,9 +241,9 @@ def _export_middlebury(cap, folder):
         ok = np.isfinite(disp)
         if ok.any():
             ndisp = int(np.ceil(disp[ok].max() / 16.0) * 16)
-    fmt = lambda K: "[%r 0 %r; 0 %r %r; 0 0 1]" % (K[0, 0], K[0, 2], K[1, 1], K[1, 2])
-    calib = (f"cam0={fmt(left.K)}\ncam1={fmt(right.K)}\ndoffs={doffs!r}\n"
-             f"baseline={baseline * 1000.0!r}\nwidth={left.width}\nheight={left.height}\n"
+    fmt = lambda K: "[%r 0 %r; 0 %r %r; 0 0 1]" % tuple(float(v) for v in (K[0, 0], K[0, 2], K[1, 1], K[1, 2]))
+    calib = (f"cam0={fmt(left.K)}\ncam1={fmt(right.K)}\ndoffs={float(doffs)!r}\n"
+             f"baseline={float(baseline) * 1000.0!r}\nwidth={left.width}\nheight={left.height}\n"
              f"ndisp={ndisp}\n")
     atomic_write_bytes(os.path.join(folder, "calib.txt"), calib.encode())
 
@@ -279,8 +279,8 @@ def read_middlebury_calib(path):
         if need not in out:
             raise FileFormatError(f"{path}: field {need[:-1] if need[0] == 'K' else need} "
                                   "is missing")
-    # the numeric fields the importer uses (vmin, vmax, isint may be anything)
-    for key in ("baseline", "doffs", "width", "height", "ndisp"):
+    # the numeric fields the importer uses (isint may be anything)
+    for key in ("baseline", "doffs", "width", "height", "ndisp", "vmin", "vmax"):
         if key in out and not (isinstance(out[key], float) and np.isfinite(out[key])):
             raise FileFormatError(f"{path}: field {key} must be a number, got {out[key]!r}")
     if not out["baseline"] > 0:
@@ -305,6 +305,27 @@ def import_capture(folder, out, overwrite=False):
                        "see 'scanlab import-capture --help' for the calibration format")
 
 
+def middlebury_disparity_range(calib, width):
+    """Inclusive integer disparity range a Middlebury ``calib.txt`` states, or None.
+
+    ``vmin`` / ``vmax`` (tight bounds of the true disparities) when present, else
+    ``0 .. ndisp - 1`` (``ndisp``: a conservative bound); clipped to the image width.
+    """
+    def num(key):
+        v = calib.get(key)
+        return v if isinstance(v, float) and np.isfinite(v) else None
+    vmin, vmax, ndisp = num("vmin"), num("vmax"), num("ndisp")
+    if vmax is None and ndisp is None:
+        return None
+    hi = int(np.ceil(vmax)) if vmax is not None else int(ndisp) - 1
+    lo = int(np.floor(vmin)) if vmin is not None else 0
+    if ndisp is not None:
+        hi = min(hi, int(ndisp) - 1)
+    hi = min(hi, int(width) - 1)
+    lo = max(min(lo, hi), -(int(width) - 1))
+    return lo, hi
+
+
 def _import_middlebury(folder, out, overwrite):
     calib = read_middlebury_calib(os.path.join(folder, "calib.txt"))
     left_img = read_image(safe_join(folder, "im0.png", "im0.png"))
@@ -314,11 +335,16 @@ def _import_middlebury(folder, out, overwrite):
     h, w = left_img.shape[:2]
     b = calib["baseline"] / 1000.0
     R = np.diag([1.0, -1.0, -1.0])  # a camera at the origin looking down world -Z, Blender-style
+    # cam1 = cam0 but for cx (doffs): the pair stays as it is, disparities in its own frame
     left = Camera("left", w, h, calib["K0"], R, np.zeros(3))
     right = Camera("right", w, h, calib["K1"], R, np.array([-b, 0.0, 0.0]))
+    rig_params = {"baseline": b, "doffs": float(calib["K1"][0, 2] - calib["K0"][0, 2])}
+    rng = middlebury_disparity_range(calib, w)
+    if rng is not None:
+        rig_params["disparity_range"] = list(rng)
     with CaptureWriter(out, rig="stereo", overwrite=overwrite, image_format="png16",
                        meta={"source": "middlebury", "folder": os.path.abspath(folder)},
-                       rig_params={"baseline": b}) as wr:
+                       rig_params=rig_params) as wr:
         wr.add_camera(left)
         wr.add_camera(right)
         wr.add_frame("left", left_img, name="left")

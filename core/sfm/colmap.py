@@ -64,14 +64,14 @@ def write_colmap_model(folder, cameras, points, cam_idx, pt_idx, uv, dist=None, 
     img_ptr = np.searchsorted(ci, np.arange(C + 1))
     point2d_idx = np.arange(len(ci)) - img_ptr[ci]
     for i, cam in enumerate(cameras):                 # loop over images
-        K = cam.K
+        fx, fy, cx, cy = (float(v) for v in (cam.K[0, 0], cam.K[1, 1], cam.K[0, 2] + 0.5,
+                                             cam.K[1, 2] + 0.5))
         if np.any(dist[i] != 0):
-            f = (K[0, 0] + K[1, 1]) / 2
-            cams.append(f"{i + 1} RADIAL {cam.width} {cam.height} {f!r} {K[0, 2] + 0.5!r} "
-                        f"{K[1, 2] + 0.5!r} {dist[i, 0]!r} {dist[i, 1]!r}")
+            k1, k2 = (float(v) for v in dist[i])
+            cams.append(f"{i + 1} RADIAL {cam.width} {cam.height} {(fx + fy) / 2!r} {cx!r} "
+                        f"{cy!r} {k1!r} {k2!r}")
         else:
-            cams.append(f"{i + 1} PINHOLE {cam.width} {cam.height} {K[0, 0]!r} {K[1, 1]!r} "
-                        f"{K[0, 2] + 0.5!r} {K[1, 2] + 0.5!r}")
+            cams.append(f"{i + 1} PINHOLE {cam.width} {cam.height} {fx!r} {fy!r} {cx!r} {cy!r}")
         q = _rotation_to_quaternion(cam.R)
         imgs.append(f"{i + 1} {' '.join(repr(float(v)) for v in q)} "
                     f"{' '.join(repr(float(v)) for v in cam.t)} {i + 1} {cam.name}")
@@ -87,7 +87,7 @@ def write_colmap_model(folder, cameras, points, cam_idx, pt_idx, uv, dist=None, 
     for j in range(P):                                 # text formatting, one line per point
         s, e = pt_ptr[j], pt_ptr[j + 1]
         track = " ".join(f"{a} {b}" for a, b in zip(track_img[s:e], track_idx[s:e]))
-        x, y, z = points[j]
+        x, y, z = points[j].tolist()         # Python floats: repr gives plain numbers
         pts.append(f"{j + 1} {x!r} {y!r} {z!r} {rgb[j, 0]} {rgb[j, 1]} {rgb[j, 2]} "
                    f"{errors[j]:.4f} {track}")
     with atomic_folder(folder, overwrite=overwrite, what="COLMAP model folder") as tmp:

@@ -80,6 +80,18 @@ def disparity_range(pair, bounds, margin=RANGE_MARGIN):
     return dmin, dmax
 
 
+def _capture_range(capture, rp):
+    """The automatic disparity range: the one the capture states (a Middlebury folder's
+    ``vmin``/``vmax``/``ndisp``, recorded by the importer as ``rig_params["disparity_range"]``)
+    when the pair was not resampled, else the object bounds' (:func:`disparity_range`)."""
+    stated = capture.rig_params.get("disparity_range")
+    if stated is not None and not rp.applied:
+        lo, hi = (int(v) for v in stated)
+        W = rp.camera_left.width
+        return max(lo, -(W - 1)), min(hi, W - 1)
+    return disparity_range(rp, capture.bounds)
+
+
 def run_capture(capture, params, pair, progress=None, cancelled=None, name="stereo"):
     """Run a two-view method on a stereo capture.
 
@@ -105,7 +117,7 @@ def run_capture(capture, params, pair, progress=None, cancelled=None, name="ster
     check_cancelled(cancelled)
     report(progress, 0.0, "rectifying")
     rp = rectify_pair(camL, camR, L, R)
-    auto_lo, auto_hi = disparity_range(rp, capture.bounds)
+    auto_lo, auto_hi = _capture_range(capture, rp)
     dmin = params.get("min_disparity", -1)
     dmax = params.get("max_disparity", 0)
     dmin = auto_lo if dmin is None or dmin < 0 else int(dmin)

@@ -59,14 +59,17 @@ class RectifiedPair:
 
 def is_rectified(cam_left, cam_right, tol=1e-4):
     """True when the two cameras already form a rectified pair with the right camera to the
-    right: equal rotations and intrinsics and a baseline along the camera x axis."""
+    right: equal rotations, equal intrinsics but for the principal-point column (a Middlebury
+    pair's ``doffs``, which only shifts the disparity) and a baseline along the camera x axis."""
     if cam_left.model != "perspective" or cam_right.model != "perspective":
         return False
     if (cam_left.width, cam_left.height) != (cam_right.width, cam_right.height):
         return False
     if np.abs(cam_left.R - cam_right.R).max() > tol:
         return False
-    if np.abs(cam_left.K - cam_right.K).max() > tol * max(1.0, cam_left.K[0, 0]):
+    dK = np.abs(cam_left.K - cam_right.K)
+    dK[0, 2] = 0.0
+    if dK.max() > tol * max(1.0, cam_left.K[0, 0]):
         return False
     base = cam_left.R @ (cam_right.center - cam_left.center)
     b = np.linalg.norm(base)

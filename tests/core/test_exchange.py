@@ -100,3 +100,77 @@ def test_import_photos_with_calibration_json(tmp_path):
     with pytest.raises(CaptureError, match=r"\.\."):
         import_capture(photos, tmp_path / "cap2")
     assert not (tmp_path / "cap2").exists()
+
+
+def _middlebury_folder(src, dst, doffs=7.5):
+    """A Middlebury 2014 folder (im0, im1, calib.txt with doffs/ndisp/vmin/vmax, disp0.pfm)
+    made of one of the reference pairs of tests/data."""
+    import shutil
+    from scanlab.core.io.images import read_image
+    from scanlab.core.io.pfm import read_pfm
+    dst.mkdir()
+    shutil.copy(src / "left.png", dst / "im0.png")
+    shutil.copy(src / "right.png", dst / "im1.png")
+    shutil.copy(src / "disp_left.pfm", dst / "disp0.pfm")
+    h, w = read_image(src / "left.png").shape[:2]
+    gt = read_pfm(src / "disp_left.pfm")
+    known = gt[np.isfinite(gt)]
+    f, cx, cy = 500.0, (w - 1) / 2, (h - 1) / 2
+    (dst / "calib.txt").write_text(
+        f"cam0=[{f} 0 {cx}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx + doffs}; 0 {f} {cy}; 0 0 1]\n"
+        f"doffs={doffs}\nbaseline=160.0\nwidth={w}\nheight={h}\nndisp=64\nisint=0\n"
+        f"vmin={known.min()}\nvmax={known.max()}\n")
+    return gt
+
+
+@pytest.mark.parametrize("pair, bound", [("middlebury-tsukuba", 16.0),
+                                         ("middlebury-cones", 23.0)])
+def test_middlebury_folder_is_used_as_it_is(pair, bound, data_dir, tmp_path, capsys):
+    """A Middlebury folder through import-capture + reconstruct: no resampling (cameras differ
+    by cx only), the range from vmin/vmax, the disparity in the folder's own convention: the
+    same bad-pixel rate as `scanlab stereo` on its two images, scored against disp0.pfm."""
+    from scanlab.core.io.pfm import read_pfm
+    from scanlab.jobs.cli import main
+    src = data_dir / pair
+    folder = tmp_path / "mb"
+    gt = _middlebury_folder(src, folder)
+    known = gt[np.isfinite(gt)]
+    lo, hi = int(np.floor(known.min())), int(np.ceil(known.max()))
+    assert main(["import-capture", str(folder), "--out", str(tmp_path / "cap")]) == 0
+    cap = Capture.load(tmp_path / "cap")
+    assert cap.rig_params["disparity_range"] == [lo, hi]
+    assert main(["reconstruct", str(tmp_path / "cap"), "--method", "ssd",
+                 "--out", str(tmp_path / "rec")]) == 0
+    metrics = json.loads((tmp_path / "rec" / "metrics.json").read_text())
+    assert main(["stereo", str(folder / "im0.png"), str(folder / "im1.png"), "--method", "ssd",
+                 "--min-disp", str(lo), "--max-disp", str(hi),
+                 "--out", str(tmp_path / "stereo.pfm")]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(tmp_path / "rec" / "disparity.pfm"), str(folder / "disp0.pfm"),
+                 "--error-image", str(tmp_path / "e.png")]) == 0
+    printed = capsys.readouterr().out
+    rec = read_pfm(tmp_path / "rec" / "disparity.pfm")
+    ref = read_pfm(tmp_path / "stereo.pfm")
+    ok = np.isfinite(gt)
+
+    def bad(d):
+        return float(np.mean(~(np.abs(d[ok] - gt[ok]) <= 1.0)) * 100)
+
+    # every pixel has its estimate in the folder's frame (no column or row lost to resampling)
+    assert np.isfinite(rec).mean() == pytest.approx(np.isfinite(ref).mean(), abs=1e-3)
+    assert bad(rec) == pytest.approx(bad(ref), abs=0.05)
+    assert f"bad {bad(rec):6.2f} %" in printed
+    # against disp0.pfm directly: ssd measured 14.23 % (Tsukuba) and 21.01 % (Cones) bad over
+    # all known pixels, the same as `scanlab stereo`; a frame shifted by doffs would be ~100 %
+    assert bad(rec) < bound
+    assert metrics["stereo"] == {"rectified": False, "min_disparity": lo, "max_disparity": hi}
+
+
+def test_middlebury_disparity_range_from_calib():
+    """vmin/vmax when stated (tight), else 0 .. ndisp - 1; always inside the image width."""
+    from scanlab.core.io.exchange import middlebury_disparity_range
+    assert middlebury_disparity_range({"ndisp": 64.0}, 400) == (0, 63)
+    assert middlebury_disparity_range({"ndisp": 290.0, "vmin": 23.4, "vmax": 220.2}, 700) \
+        == (23, 221)
+    assert middlebury_disparity_range({"ndisp": 900.0}, 400) == (0, 399)
+    assert middlebury_disparity_range({}, 400) is None
