@@ -215,7 +215,7 @@ def _parser():
     s = sub.add_parser("batch", help="run a plan of objects x rigs x methods on Dask; writes "
                        "DIR/<object>/<rig>/<method>/, DIR/summary.csv and DIR/summary.html")
     s.add_argument("plan", metavar="PLAN.toml", help="[[objects]] path or name, [[rigs]] kind "
-                   "and settings, [[methods]] name and grid (see scanlab/batch.py)")
+                   "and settings, [[methods]] name and grid (see scanlab/jobs/batch/__init__.py)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder (on a cluster: "
                    "a folder every worker sees at the same path)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler "
