@@ -1,8 +1,7 @@
 """Blender tests: bpy in-process (the PyPI module), headless, small renders."""
 
+import bpy  # noqa: F401  (required: tests/conftest.py names it if missing)
 import pytest
-
-bpy = pytest.importorskip("bpy")
 
 
 @pytest.fixture

@@ -7,14 +7,13 @@ Tiny renders (96 x 72, 2 samples) keep it quick; tolerances are stated per asser
 
 import json
 
+import bpy
 import numpy as np
 import pytest
 
 from scanlab.core.capture import Capture
 from scanlab.core.io.ply import read_ply
 from scanlab.core.metrics import accuracy_completeness
-
-bpy = pytest.importorskip("bpy")
 
 pytestmark = pytest.mark.blender
 

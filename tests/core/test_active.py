@@ -36,7 +36,8 @@ def test_gray_code_roundtrip():
     i = np.arange(1024)
     g = pat.gray_encode(i)
     assert np.array_equal(pat.gray_decode(g), i)
-    assert np.all(np.bitwise_count(g[1:] ^ g[:-1]) == 1) if hasattr(np, "bitwise_count") else True
+    # neighbouring codes differ in exactly one bit (numpy >= 2 has bitwise_count)
+    assert np.all(np.bitwise_count(g[1:] ^ g[:-1]) == 1)
     # images of the patterns decode back to the columns exactly
     W, H = 200, 3
     seq = pat.structured_light_sequence(W, H, axes=("x",), phase_shifts=0)
@@ -230,19 +231,124 @@ def test_shadow_scan_lamp_at_camera_centre(shadow_capture):
         m.run(cap, m.resolve({"planes": "lamp"}))
 
 
-def test_tof_noise_model():
-    cap = syn.tof_capture()
+# --- time of flight: a sensor simulation on the true depth (core/active/tof.py) -------------
+# The method does not reconstruct from a rendered signal: it turns the capture's true depth
+# into ranges and adds a sensor's timing noise. These tests check that simulation against
+# models of their own: the range along each pixel's ray to the analytic sphere, the speed of
+# light written here, a Gaussian of the jitter's width (Kolmogorov-Smirnov), the bins of a
+# time-to-digital converter, and the wrap of a continuous-wave phase.
+
+C_LIGHT = 299_792_458.0  # m/s
+
+
+@pytest.fixture(scope="module")
+def tof_scene():
+    return syn.sphere_on_desk(), syn.tof_capture()
+
+
+def _tof(cap, **params):
     m = registry.get("tof")
-    for jitter, bins in ((20.0, 0.0), (20.0, 50.0), (5.0, 0.0)):
-        r = m.run(cap, m.resolve({"jitter_ps": jitter, "bin_ps": bins}))
-        model = range_noise(jitter, bins)
-        assert abs(r.extras["range_rms"] / model - 1.0) < 0.10
-    assert abs(range_noise(20.0) - 0.0029979) < 1e-6  # 20 ps -> 3.0 mm
-    # CW: ranges wrap at c / 2f
+    return m.run(cap, m.resolve(params))
+
+
+def _sphere_range(scene, cam, offset=(0.0, 0.0)):
+    """(H, W) range (m) along the ray through each pixel's centre + ``offset`` (pixels) to the
+    first sphere, NaN where it misses."""
+    vv, uu = np.mgrid[0:cam.height, 0:cam.width]
+    o, d = cam.pixel_rays(np.stack([uu.ravel() + offset[0], vv.ravel() + offset[1]], axis=1))
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    c, r = scene.spheres[0]
+    b = np.sum(d * (o - c), axis=1)
+    disc = b ** 2 - (np.sum((o - c) ** 2, axis=1) - r ** 2)
+    with np.errstate(invalid="ignore"):
+        t = -b - np.sqrt(disc)
+    return np.where(disc > 0, t, np.nan).reshape(cam.height, cam.width)
+
+
+def _interior(mask):
+    """The mask less its one-pixel rim (the true depth there is one sub-pixel sample's)."""
+    from scipy import ndimage
+    return ndimage.binary_erosion(mask, np.ones((3, 3), bool))
+
+
+def test_tof_noise_free_ranges_are_the_rays_to_the_sphere(tof_scene):
+    scene, cap = tof_scene
+    r = _tof(cap, jitter_ps=0.0)
+    cam = cap.camera()
+    inner = _interior(r.valid())
+    assert inner.sum() > 0.8 * cap.gt("camera", "mask").sum()
+    # the synthetic capture's true depth of a pixel is its sub-pixel sample at (-1/4, +1/4)
+    # of a pixel (2 x 2 samples, core/active/synthetic.py): the model casts the same ray
+    truth = _sphere_range(scene, cam, (-0.25, 0.25))
+    err = np.abs(r.extras["range"] - truth)[inner]
+    # measured: 90 % within 0.11 mm, max 0.15 mm (the ray's length per unit depth is taken
+    # at the pixel centre, not at the sample)
+    assert np.quantile(err, 0.9) < 2e-4 and err.max() < 1e-3
+    # the baseline, the depth read as the range (the ray's length per unit depth left out),
+    # is off by 7.0 mm for 90 % of the pixels
+    depth = cap.gt("camera", "depth")
+    assert np.quantile(np.abs(depth - truth)[inner], 0.9) > 5 * np.quantile(err, 0.9)
+
+
+def test_tof_jitter_is_gaussian_of_the_stated_width(tof_scene):
+    from scipy import stats
+    _, cap = tof_scene
+    exact = _tof(cap, jitter_ps=0.0).extras["range"]
+    for jitter in (20.0, 5.0):
+        r = _tof(cap, jitter_ps=jitter)
+        ok = r.valid()
+        e = (r.extras["range"] - exact)[ok]
+        sigma = C_LIGHT * jitter * 1e-12 / 2.0  # one way: half the round trip; 20 ps: 3.0 mm
+        p = stats.kstest(e / sigma, "norm").pvalue
+        # measured (seed 0): p = 0.083, standard deviation 0.994 sigma, for both widths
+        assert p > 1e-3 and abs(e.std() / sigma - 1.0) < 0.03, (jitter, p, e.std() / sigma)
+        # independent from pixel to pixel: neighbours along a row are uncorrelated
+        img = np.where(ok, r.extras["range"] - exact, np.nan)
+        a, b = img[:, :-1].ravel(), img[:, 1:].ravel()
+        both = np.isfinite(a) & np.isfinite(b)
+        assert abs(np.corrcoef(a[both], b[both])[0, 1]) < 0.05  # measured 0.004
+    assert abs(range_noise(20.0) - C_LIGHT * 20e-12 / 2) < 1e-9
+
+
+def test_tof_bins_put_the_round_trip_on_bin_centres(tof_scene):
+    _, cap = tof_scene
+    exact = _tof(cap, jitter_ps=0.0).extras["range"]
+    r = _tof(cap, jitter_ps=0.0, bin_ps=50.0)
+    ok = r.valid()
+    bins = 2.0 * r.extras["range"][ok].astype(np.float64) / C_LIGHT / 50e-12
+    assert np.abs(bins - np.floor(bins) - 0.5).max() < 1e-3  # measured 4e-6 (float32 ranges)
+    err = (r.extras["range"] - exact)[ok]
+    half = C_LIGHT * 50e-12 / 4.0  # half a bin of round-trip time, in range: 3.7 mm
+    assert np.abs(err).max() <= half * 1.001
+    # the true ranges spread over many bins: the error is uniform over the bin (std b / sqrt 12)
+    assert abs(err.std() / (2 * half / np.sqrt(12.0)) - 1.0) < 0.05  # measured 0.982
+
+
+def test_tof_continuous_wave_wraps_at_half_the_modulation_wavelength(tof_scene):
+    _, cap = tof_scene
+    exact = _tof(cap, jitter_ps=0.0).extras["range"].astype(np.float64)
+    f = 300.0e6  # 300 MHz: the range wraps at 0.5 m, inside the 0.5-0.7 m of the scene
+    r = _tof(cap, jitter_ps=0.0, modulation_mhz=f / 1e6)
+    wrap = C_LIGHT / (2.0 * f)
+    assert r.extras["unambiguous_range"] == pytest.approx(wrap, rel=1e-12)
+    ok = r.valid()
+    assert np.any(exact[ok] > wrap)  # some pixels are beyond one wrap
+    np.testing.assert_allclose(r.extras["range"][ok], np.mod(exact[ok], wrap), atol=1e-5)
     rr = measure_range(np.array([1.0, 4.0]), 0.0, 0.0, 50.0)
-    assert np.allclose(rr, [1.0, 4.0 - 2.99792458])
-    r = m.run(cap, m.resolve({"min_confidence": 0.9}))
-    assert r.valid().sum() < cap.gt("camera", "mask").sum()
+    np.testing.assert_allclose(rr, [1.0, 4.0 - C_LIGHT / (2 * 50e6)], atol=1e-9)
+
+
+def test_tof_confidence_follows_the_amplitude(tof_scene):
+    _, cap = tof_scene
+    r = _tof(cap)
+    ok = r.valid()
+    amp = cap.image(cap.frames_of("camera")[0], gray=True)[ok]
+    conf = r.extras["confidence"][ok]
+    order = np.argsort(amp)
+    assert np.all(np.diff(conf[order]) >= -1e-6)  # brighter returns: more confident
+    assert 0.0 < conf.min() <= conf.max() < 1.0
+    r = _tof(cap, min_confidence=0.9)
+    assert 0 < r.valid().sum() < cap.gt("camera", "mask").sum()
     assert np.nanmin(r.extras["confidence"][r.valid()]) >= 0.9
 
 

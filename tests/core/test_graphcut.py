@@ -41,7 +41,7 @@ def int_energy(tsukuba):
 
 
 def _gco(U, wr, wd, V, algorithm="expansion"):
-    gco = pytest.importorskip("gco")
+    import gco
     H, W, L = U.shape
     idx = np.arange(H * W).reshape(H, W)
     s1 = np.concatenate([idx[:, :-1].ravel(), idx[:-1].ravel()])

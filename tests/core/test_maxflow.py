@@ -5,13 +5,12 @@ relative 1e-6 (both solvers sum in float64-accurate arithmetic here; the observe
 is ~1e-15); the capacity of the returned cut equals the flow to the same tolerance.
 """
 
+import maxflow as pmf
 import numpy as np
 import pytest
 
 from scanlab.core.errors import InputError
 from scanlab.core.stereo.maxflow import build_graph, cut_capacity, grid_graph, maxflow
-
-pmf = pytest.importorskip("maxflow")
 
 RTOL = 1e-6
 

@@ -22,10 +22,11 @@ FUZZ = settings(max_examples=150, deadline=None,
 
 
 def _loads_or_scanlab_error(reader, path):
+    """The reader's result, or None when it raised a ScanLabError."""
     try:
-        reader(path)
+        return reader(path)
     except ScanLabError:
-        pass
+        return None
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +41,32 @@ def samples(tmp_path_factory):
                              "property list uchar int vertex_indices\nend_header\n"
                              "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     return d
+
+
+def _assert_same_read(got, want):
+    assert got is not None, "a valid file was refused"
+    if isinstance(want, dict):
+        assert got.keys() == want.keys()
+        for k in want:
+            _assert_same_read(got[k], want[k])
+    elif isinstance(want, np.ndarray):
+        np.testing.assert_array_equal(got, want)
+    else:
+        assert got == want
+
+
+def test_the_fuzzed_samples_are_valid(samples):
+    """The files the fuzz tests cut and corrupt load as written, so a reader that refused
+    everything would fail here rather than pass the fuzz tests."""
+    rng = np.random.default_rng(1)
+    np.testing.assert_array_equal(read_pfm(samples / "a.pfm"),
+                                  rng.random((7, 9)).astype(np.float32))
+    a = read_ply(samples / "a.ply")
+    np.testing.assert_allclose(a["points"], rng.random((20, 3)), atol=1e-6)
+    assert np.asarray(a["faces"]).tolist() == [[0, 1, 2], [3, 4, 5]]
+    b = read_ply(samples / "b.ply")
+    np.testing.assert_array_equal(b["points"], [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    assert np.asarray(b["faces"]).tolist() == [[0, 1, 2]]
 
 
 @FUZZ
@@ -59,7 +86,9 @@ def test_truncated_and_corrupted_files(tmp_path, samples, cut, flip):
         raw = bytearray((samples / name).read_bytes())
         p = tmp_path / name
         p.write_bytes(bytes(raw[:cut]))
-        _loads_or_scanlab_error(reader, p)
+        got = _loads_or_scanlab_error(reader, p)
+        if cut >= len(raw):  # the whole file: it still loads, as it was written
+            _assert_same_read(got, reader(samples / name))
         if raw:
             raw[cut % len(raw)] = flip
             p.write_bytes(bytes(raw))
@@ -101,7 +130,9 @@ def test_npy_ground_truth_random_bytes(tmp_path, data):
     p.write_bytes(data)
     _loads_or_scanlab_error(_ground_truth_array, p)
     p.write_bytes(_npy_header((4, 4)) + data)
-    _loads_or_scanlab_error(_ground_truth_array, p)
+    got = _loads_or_scanlab_error(_ground_truth_array, p)
+    if len(data) == 64:  # exactly the 16 float32 the header declares: a valid array
+        np.testing.assert_array_equal(got, np.frombuffer(data, "<f4").reshape(4, 4))
 
 
 @pytest.mark.parametrize("header, reader, name", [
@@ -162,10 +193,16 @@ def test_capture_json_with_wrong_types(tmp_path, path, value):
     folder = tmp_path / "cap"
     folder.mkdir(exist_ok=True)
     (folder / "capture.json").write_text(json.dumps(doc))
-    try:
-        Capture.load(folder)
-    except ScanLabError:
-        pass
+    _loads_or_scanlab_error(Capture.load, folder)
+
+
+def test_the_fuzzed_capture_json_is_valid(tmp_path):
+    """The document the fuzz test above breaks field by field loads as written."""
+    (tmp_path / "capture.json").write_text(json.dumps(_valid_doc()))
+    cap = Capture.load(tmp_path)
+    assert cap.rig == "stereo" and [c.name for c in cap.cameras] == ["left"]
+    np.testing.assert_array_equal(cap.cameras[0].K, [[5, 0, 2], [0, 5, 1], [0, 0, 1]])
+    assert cap.lights[0]["strength"] == 10.0 and len(cap.frames) == 1
 
 
 @pytest.mark.parametrize("field, value", [
@@ -329,6 +366,18 @@ def test_calibration_json_with_wrong_types(tmp_path, photo_folder, path, value):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".cap")] == []
 
 
+def test_the_fuzzed_calibration_json_is_valid(tmp_path, photo_folder):
+    """The photos + calibration.json the fuzz test above breaks import as written."""
+    import shutil
+    from scanlab.core.io.exchange import import_capture
+    src = tmp_path / "photos"
+    shutil.copytree(photo_folder, src)
+    (src / "calibration.json").write_text(json.dumps(_calibration_doc()))
+    import_capture(src, tmp_path / "cap")
+    cap = Capture.load(tmp_path / "cap")
+    assert [c.name for c in cap.cameras] == ["a"] and cap.image(0).shape[:2] == (6, 8)
+
+
 def test_image_sequence_folder_errors_name_the_file(tmp_path):
     from scanlab.core.errors import CaptureError, FileFormatError
     from scanlab.core.io.exchange import read_image_sequence
@@ -416,10 +465,26 @@ def test_batch_plan_with_wrong_types(tmp_path, where, value):
     _loads_or_scanlab_error(load_plan, _write_plan(tmp_path, *where, value))
 
 
-@pytest.mark.parametrize("key, value", [("label", False), ("rigs", False), ("rigs", [1])])
-def test_batch_plan_method_label_and_rigs_types(tmp_path, key, value):
+@pytest.mark.parametrize("key, value, message", [
+    ("label", False, "label must be a non-empty string"),
+    ("label", "", "label must be a non-empty string"),
+    ("rigs", False, "rigs must be a list of rig labels"),
+    ("rigs", [1], "rigs must be a list of rig labels")])
+def test_batch_plan_method_label_and_rigs_types(tmp_path, key, value, message):
+    from scanlab.core.errors import InputError
     from scanlab.jobs.batch import load_plan
-    _loads_or_scanlab_error(load_plan, _write_plan(tmp_path, "methods", key, value))
+    with pytest.raises(InputError, match=rf"plan.toml.*methods.*{message}"):
+        load_plan(_write_plan(tmp_path, "methods", key, value))
+
+
+@pytest.mark.parametrize("key, value", [("label", "ssd-small"), ("rigs", ["stereo"]),
+                                        ("window", 5)])
+def test_the_fuzzed_batch_plan_is_valid(tmp_path, key, value):
+    """The plan the fuzz tests break loads, with each key the fuzzers vary set to a valid
+    value."""
+    from scanlab.jobs.batch import load_plan
+    plan = load_plan(_write_plan(tmp_path, "methods", key, value))
+    assert plan["captures"] and len(plan["runs"]) == 1, plan
 
 
 @FUZZ
