@@ -458,15 +458,6 @@ def import_ply(path, name=None, collection=RESULTS_COLLECTION):
                          name, collection, metadata=meta)
 
 
-def remove_result(obj):
-    """Delete an imported result object and its mesh."""
-    me = obj.data if obj.type == "MESH" else None
-    bpy.data.objects.remove(obj, do_unlink=True)
-    if me is not None and me.users == 0:
-        bpy.data.meshes.remove(me)
-
-
-
 # --- normal maps ----------------------------------------------------------------------------
 def normal_map_images(result, name):
     """The images of a :class:`~scanlab.core.results.NormalMap`, packed into the .blend.

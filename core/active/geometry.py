@@ -67,12 +67,6 @@ def plane_basis(plane):
     return origin, e1, np.cross(n, e1)
 
 
-def signed_distance(points, plane):
-    """(N,) signed distance (metres) of (N, 3) points to a plane."""
-    P = np.asarray(points, np.float64).reshape(-1, 3)
-    return P @ plane[:3] + plane[3]
-
-
 def ray_plane(origins, directions, planes):
     """Intersect rays with planes.
 

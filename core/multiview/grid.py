@@ -106,8 +106,3 @@ def check_grid(dims, bytes_per_voxel, resolution, method="method"):
     return check_allocation(f"{method} voxel grid", tuple(dims), bytes_per_voxel,
                             hint=f"lower the resolution parameter (now {resolution}, e.g. "
                                  f"{lower}) or the margin")
-
-
-def voxel_centers(ijk, origin, voxel_size):
-    """(N, 3) int indices -> (N, 3) float64 world centres (metres)."""
-    return np.asarray(origin, np.float64) + np.asarray(ijk, np.float64) * float(voxel_size)

@@ -86,44 +86,6 @@ def framing_distance(radius, focal_px, width, height, margin=1.15):
     return float(radius * margin / math.sin(math.atan(half)))
 
 
-def rig_eyes(kind, settings, center, radius):
-    """Camera centres of a ``turntable`` or ``ring`` rig from its settings (core/rigs.py).
-
-    Parameters
-    ----------
-    kind : {"turntable", "ring"}
-    settings : dict
-        The rig's resolved settings (views, elevation_deg, distance, ...).
-    center : (3,) float
-        The object's centre (metres).
-    radius : float
-        Half the object's bounding-box diagonal (metres), for ``distance = 0`` (auto framing).
-
-    Returns
-    -------
-    (N, 3) float64
-    """
-    w, h = settings.get("resolution_x", 160), settings.get("resolution_y", 120)
-    f = settings.get("focal_mm", 50.0) / 36.0 * w
-    d = settings.get("distance", 0.0) or framing_distance(radius, f, w, h,
-                                                         settings.get("margin", 1.15))
-    if kind == "turntable":
-        return turntable_eyes(settings.get("views", 24), settings.get("elevation_deg", 30.0), d,
-                              center, settings.get("second_ring", False),
-                              settings.get("second_elevation_deg", -20.0))[0]
-    if kind == "ring":
-        lo = settings.get("elevation_deg", 30.0)
-        hi = settings.get("second_elevation_deg", 60.0)
-        if settings.get("layout", "rings") == "hemisphere":
-            return hemisphere_eyes(settings.get("views", 24), d, center, min(lo, hi), max(lo, hi))
-        rings = int(settings.get("rings", 1))
-        els = np.linspace(lo, hi, rings) if rings > 1 else [lo]
-        n = settings.get("views", 24)
-        return np.concatenate([ring_eyes(n, el, d, center, azimuth0_deg=(180.0 / n) * (r % 2))
-                               for r, el in enumerate(els)])
-    raise InputError(f"no camera layout for rig kind {kind!r} (turntable or ring)")
-
-
 def cameras_looking_at(eyes, target, width, height, focal_px, prefix="cam"):
     """Perspective :class:`Camera` objects at ``eyes`` looking at ``target`` (world +Z up)."""
     cams = []

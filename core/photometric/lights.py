@@ -144,19 +144,6 @@ class LightArrays:
         return LightArrays(self.kind[idx], self.direction[idx], self.position[idx],
                            self.strength[idx], [self.names[i] for i in idx])
 
-    def scaled_vectors(self, point):
-        """(N, 3) scaled directions ``E / pi * l`` of the lights at one world ``point``."""
-        out = np.empty((len(self), 3))
-        for i in range(len(self)):
-            if self.kind[i] == SUN:
-                out[i] = self.direction[i] * self.strength[i] / np.pi
-            else:
-                d = self.position[i] - point
-                r2 = float(d @ d)
-                out[i] = d / np.sqrt(r2) * self.strength[i] / (4 * np.pi * r2) / np.pi
-        return out
-
-
 def _vec3(v, where):
     try:
         a = np.asarray(v, dtype=np.float64)

@@ -1,6 +1,7 @@
 """The extension: manifest validates, the zip builds, installs into a temporary repository,
 enables as bl_ext.<repo>.scanlab, and registers / unregisters twice with nothing left over."""
 
+import ast
 import os
 import re
 import subprocess
@@ -41,14 +42,107 @@ def package(tmp_path_factory):
     return str(out / zips[0])
 
 
+def _module_name(path):
+    parts = path[:-3].split("/")
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _literal_strings(node, constants):
+    """The strings of a literal tuple or list, or of a module constant naming one."""
+    if isinstance(node, ast.Name):
+        return constants.get(node.id)
+    if isinstance(node, (ast.Tuple, ast.List)) and all(
+            isinstance(e, ast.Constant) and isinstance(e.value, str) for e in node.elts):
+        return [e.value for e in node.elts]
+    return None
+
+
+def _imports(path, module, modules):
+    """Modules of the package that ``path`` imports anywhere in it (also inside functions):
+    relative imports, and ``importlib.import_module(f"{__name__}.{x}")`` with ``x`` a loop over
+    a literal tuple (all sub-modules of the package when ``x`` is not known)."""
+    tree = ast.parse(open(os.path.join(ROOT, path), encoding="utf-8").read())
+    package = module if path.endswith("__init__.py") else module.rpartition(".")[0]
+    constants = {t.id: v for n in tree.body if isinstance(n, ast.Assign)
+                 for t in n.targets if isinstance(t, ast.Name)
+                 for v in [_literal_strings(n.value, {})] if v}
+    loops = {n.target.id: _literal_strings(n.iter, constants) for n in ast.walk(tree)
+             if isinstance(n, ast.For) and isinstance(n.target, ast.Name)}
+    found = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and n.level:
+            base = package.split(".") if package else []
+            base = base[:len(base) - n.level + 1]
+            target = ".".join(base + ([n.module] if n.module else []))
+            found.add(target)
+            found |= {f"{target}.{a.name}".strip(".") for a in n.names}
+        elif (isinstance(n, ast.Call) and getattr(n.func, "attr", "") == "import_module"
+              and n.args and isinstance(n.args[0], ast.JoinedStr)):
+            head, *rest = n.args[0].values
+            assert isinstance(head, ast.FormattedValue) and head.value.id in (
+                "__name__", "__package__"), f"{path}: import_module of an unknown name"
+            base = module if head.value.id == "__name__" else package
+            tail = "".join(v.value if isinstance(v, ast.Constant) else "{}" for v in rest)
+            names = [loops.get(v.value.id) for v in rest if isinstance(v, ast.FormattedValue)]
+            if names and names[0]:
+                found |= {base + tail.format(x) for x in names[0]}
+            elif names:
+                found |= {m for m in modules if m.startswith(base + ".")
+                          and "." not in m[len(base) + 1:]}
+            else:
+                found.add(base + tail)
+    return {m for m in found if m in modules}
+
+
+def _reachable(modules):
+    """Modules reached from the extension's ``__init__`` (``register()`` and the ``scanlab``
+    Python API) through imports; a module's packages are imported with it."""
+    seen, todo = set(), [""]
+    while todo:
+        m = todo.pop()
+        if m in seen:
+            continue
+        seen.add(m)
+        parts = m.split(".") if m else []
+        todo += [".".join(parts[:i]) for i in range(len(parts))]
+        todo += _imports(modules[m], m, modules)
+    return seen
+
+
+#: Shipped modules that nothing shipped imports yet, with the reason they ship anyway.
+_NOT_YET_IMPORTED = {
+    "core.io.exif": "the EXIF reader of the photo import, being wired into core.io.exchange",
+    "core.stereo.evaluate": "Middlebury scores (bad pixel rate), read by the tests; to be the one "
+                            "error image of the command line, the report and the tests",
+    # the synthetic test scenes move out of the shipped core (issue 19, next step)
+    "core.active.synthetic": "test scenes", "core.multiview.array_synthetic": "test scenes",
+    "core.multiview.synthetic": "test scenes", "core.sfm.synthetic": "test scenes",
+    "core.surface.synthetic": "test scenes",
+}
+
+
 def test_zip_contents(package):
-    names = zipfile.ZipFile(package).namelist()
+    """The zip holds what the extension runs and nothing else: the manifest, Python modules the
+    extension imports from its entry points, and the add-rig presets."""
+    names = [n for n in zipfile.ZipFile(package).namelist() if not n.endswith("/")]
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert any(n.startswith("addon/rigs/stereo.py") for n in names)
     assert any(n.startswith("core/capture.py") for n in names)
-    for bad in (".venv/", ".git/", "tests/", "bench/", ".cache/", "__pycache__/", "out/"):
+    for bad in (".venv/", ".git", "tests/", "bench/", "tools/", "docs/", ".cache/",
+                "__pycache__/", "out/", "jobs/batch/", "jobs/cli.py", "jobs/demo.py"):
         assert not any(n.startswith(bad) or f"/{bad}" in n for n in names), bad
-    assert not any(n.endswith((".zip", ".pyc")) for n in names)
+    others = [n for n in names if not n.endswith(".py") and n != "blender_manifest.toml"]
+    assert others == [], f"files the extension does not run: {others}"
+    presets = [n for n in names if n.startswith("assets/")]
+    assert presets and all(n.startswith("assets/presets/add_rig/") for n in presets), presets
+    modules = {_module_name(n): n for n in names if n.endswith(".py") and n not in presets}
+    reached = _reachable(modules)
+    unused = sorted(set(modules) - reached - set(_NOT_YET_IMPORTED))
+    assert unused == [], (f"shipped but never imported by the extension: {unused}; exclude "
+                          "them in blender_manifest.toml [build] or move them out")
+    # the command line, the demo and batch run outside Blender (pip install scanlab): nothing
+    # that ships imports them
+    assert {"jobs.cli", "jobs.demo", "jobs.batch"}.isdisjoint(reached)
 
 
 @pytest.fixture(scope="module")
