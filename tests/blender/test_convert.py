@@ -91,6 +91,10 @@ def _blobs(img, expected):
     idx = np.arange(1, n + 1)
     vv, uu = np.mgrid[0:lum.shape[0], 0:lum.shape[1]]
     w = ndimage.sum(lum, labels, idx)
+    # a marker is ~12 px of ~0.94; one stray sample of the pixel filter is a lone px of 1/16
+    idx = idx[w > 0.5]
+    n = len(idx)
+    w = w[w > 0.5]
     cu = ndimage.sum(lum * uu, labels, idx) / w
     cv = ndimage.sum(lum * vv, labels, idx) / w
     found = np.stack([cu, cv], axis=1)
