@@ -3,9 +3,10 @@
 import os
 
 import bpy
+import numpy as np
 
 from ..core.errors import InputError
-from .signals import defer_sigint
+from .signals import deferred
 
 #: Mesh file types and the Blender importer used for each (default axes, as the importer has them).
 MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".glb", ".gltf")
@@ -21,7 +22,7 @@ def reset_scene():
     -------
     bpy.types.Scene
     """
-    with defer_sigint():  # a Ctrl-C while Blender loads its scripts would print a traceback
+    with deferred("reset-scene"):  # a Ctrl-C while Blender loads its scripts: a traceback
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.engine = "CYCLES"
@@ -116,19 +117,8 @@ def load_object(spec, object_name=None):
         raise InputError(f"object_name={object_name!r} only applies to .blend files, not {ext}")
     before = set(o.name for o in bpy.data.objects)
     try:
-        if ext == ".obj":
-            bpy.ops.wm.obj_import(filepath=path)
-        elif ext == ".ply":
-            # Blender's importer aborts the process on some headers (a count beyond int32)
-            from ..core.io.ply import read_ply_header
-            read_ply_header(path)  # FileFormatError naming the file and the header line
-            bpy.ops.wm.ply_import(filepath=path)
-        elif ext == ".stl":
-            bpy.ops.wm.stl_import(filepath=path)
-        else:
-            from ..core.io.gltf import check_gltf
-            check_gltf(path)  # Blender's importer crashes on some degenerate primitives
-            bpy.ops.import_scene.gltf(filepath=path)
+        with deferred("load-object"):  # an importer interrupted halfway prints a traceback
+            _import_mesh(path, ext)
     except RuntimeError as err:
         raise InputError(f"Blender could not import {spec}: {str(err).strip()}") from None
     meshes = [o for o in _new_objects(before) if o.type == "MESH"]
@@ -136,7 +126,75 @@ def load_object(spec, object_name=None):
         raise InputError(f"{spec} contains no mesh")
     obj = meshes[0] if len(meshes) == 1 else _join_meshes(meshes)
     bpy.context.view_layer.update()
+    check_geometry(obj, spec)
     return obj
+
+
+def check_geometry(obj, what):
+    """Refuse a mesh object a capture cannot use: no vertices, NaN or infinite coordinates
+    (the bounds would be NaN), or no triangle of positive area (nothing to render or sample).
+
+    Raises
+    ------
+    InputError
+        Naming ``what`` (the file or object) and the defect.
+    """
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(depsgraph)  # with its modifiers, as the capture samples it
+    try:
+        me = ev.to_mesh()
+    except RuntimeError:
+        return  # not something with a surface to check here; the capture reports it
+    try:
+        n = len(me.vertices)
+        if n == 0:
+            raise InputError(f"{what}: object {obj.name!r} has no vertices")
+        co = np.empty(n * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        me.calc_loop_triangles()
+        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
+        me.loop_triangles.foreach_get("vertices", tri)
+    finally:
+        ev.to_mesh_clear()
+    co = co.reshape(-1, 3).astype(np.float64)
+    tri = tri.reshape(-1, 3)
+    M = np.array(obj.matrix_world, dtype=np.float64)
+    bad = int((~np.isfinite(co).all(axis=1)).sum())
+    if bad:
+        raise InputError(f"{what}: object {obj.name!r} has {bad} vertices with NaN or "
+                         "infinite coordinates")
+    if not np.isfinite(M).all():
+        raise InputError(f"{what}: object {obj.name!r} has a non-finite transform")
+    co = co @ M[:3, :3].T + M[:3, 3]
+    if len(tri):
+        a, b, c = co[tri[:, 0]], co[tri[:, 1]], co[tri[:, 2]]
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        diag = float(np.linalg.norm(co.max(axis=0) - co.min(axis=0)))
+        total = float(area.sum())
+    else:
+        total, diag = 0.0, 0.0
+    if not (total > 1e-12 * max(diag, 1e-300) ** 2) or not np.isfinite(total):
+        raise InputError(f"{what}: mesh {obj.name!r} has no triangle of positive area "
+                         f"({len(tri)} triangles, all degenerate or none): nothing to scan")
+
+
+def _import_mesh(path, ext):
+    """Blender's importer for ``ext``, after the checks of what would crash it."""
+    if ext == ".obj":
+        from ..core.io.obj import check_obj
+        check_obj(path)  # warns of NaN / inf vertices, which the importer drops silently
+        bpy.ops.wm.obj_import(filepath=path)
+    elif ext == ".ply":
+        # Blender's importer aborts the process on some headers (a count beyond int32)
+        from ..core.io.ply import read_ply_header
+        read_ply_header(path)  # FileFormatError naming the file and the header line
+        bpy.ops.wm.ply_import(filepath=path)
+    elif ext == ".stl":
+        bpy.ops.wm.stl_import(filepath=path)
+    else:
+        from ..core.io.gltf import check_gltf
+        check_gltf(path)  # Blender's importer crashes on some degenerate primitives
+        bpy.ops.import_scene.gltf(filepath=path)
 
 
 def _append_from_blend(path, object_name):
@@ -157,4 +215,5 @@ def _append_from_blend(path, object_name):
     obj = dst.objects[0]
     bpy.context.scene.collection.objects.link(obj)
     bpy.context.view_layer.update()
+    check_geometry(obj, f"{path} object {object_name!r}")
     return obj

@@ -25,9 +25,19 @@ class MemoryLimitError(ScanLabError):
     """A volume (cost volume, voxel grid, TSDF) would need more memory than the configured limit."""
 
 
+class OutputError(ScanLabError, OSError):
+    """An output cannot be written: it would replace an input or a protected folder, or the file
+    system refused it (full, read-only, name too long, a file where a folder is expected)."""
+
+
 class CancelledError(ScanLabError):
     """The user cancelled long work (Esc in Blender, Ctrl-C on the command line)."""
 
 
 class RegistryError(ScanLabError):
     """An unknown method, rig or parameter, or a method that does not fit the rig."""
+
+
+class ScanLabWarning(UserWarning):
+    """Degraded but usable input (vertices dropped, a texture missing): the run goes on; the
+    command line prints it as one line ``scanlab: warning: ...``."""

@@ -1,5 +1,6 @@
 """Up-front memory estimates, so a method refuses a volume instead of being killed."""
 
+import math
 import os
 
 from .errors import MemoryLimitError
@@ -9,15 +10,26 @@ DEFAULT_LIMIT_BYTES = 4 * 1024 ** 3
 
 
 def limit_bytes():
-    """The configured per-volume memory limit in bytes."""
+    """The configured memory limit in bytes (``SCANLAB_MEMORY_LIMIT_MB``, else 4 GB).
+
+    Raises
+    ------
+    MemoryLimitError
+        The variable is set but not a finite positive number of megabytes (``inf``, ``abc``,
+        ``0``, ``-5``): a limit that cannot be honoured is refused, not ignored.
+    """
     value = os.environ.get("SCANLAB_MEMORY_LIMIT_MB")
-    if value:
-        try:
-            return int(float(value) * 1024 ** 2)
-        except ValueError:
-            raise MemoryLimitError(
-                f"SCANLAB_MEMORY_LIMIT_MB={value!r} is not a number of megabytes") from None
-    return DEFAULT_LIMIT_BYTES
+    if value is None or not value.strip():
+        return DEFAULT_LIMIT_BYTES
+    try:
+        mb = float(value)
+    except ValueError:
+        mb = None
+    if mb is None or not math.isfinite(mb) or mb <= 0:
+        raise MemoryLimitError(f"SCANLAB_MEMORY_LIMIT_MB={value!r} is not a positive number of "
+                               "megabytes; set it to e.g. 2048, or unset it for the default "
+                               f"({DEFAULT_LIMIT_BYTES // 1024 ** 2} MB)")
+    return max(1, int(mb * 1024 ** 2))
 
 
 def check_allocation(what, shape, itemsize, hint=""):

@@ -8,13 +8,14 @@ hand, or by a loader for real photographs.
 import json
 import os
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
-from ..core import registry
+from ..core import memory, registry
 from ..core.capture import Capture
 from ..core.errors import InputError, RegistryError, ScanLabError
-from ..core.io.atomic import atomic_folder
+from ..core.io.atomic import atomic_folder, check_output
 
 __all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
 
@@ -23,7 +24,10 @@ def _as_image(a, what):
     if isinstance(a, (str, os.PathLike)):
         from ..core.io.images import read_image
         a = read_image(a)
-    a = np.asarray(a)
+    try:
+        a = np.asarray(a)
+    except (TypeError, ValueError) as err:  # a ragged nested list
+        raise InputError(f"{what} must be an image array; {err}") from None
     if a.dtype == np.uint8:
         a = a.astype(np.float32) / 255.0
     elif a.dtype == np.uint16:
@@ -57,15 +61,20 @@ def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progres
     disparity : (H, W) float32
         Disparity of the left image in pixels, NaN where there is no estimate.
     """
+    memory.limit_bytes()  # a malformed SCANLAB_MEMORY_LIMIT_MB is refused before any work
     m = registry.get(method)
     if m.pair is None:
         pairs = ", ".join(x.name for x in registry.methods() if x.pair is not None)
         raise RegistryError(f"method {method!r} is not a two-view stereo method; use one of {pairs}")
     left, right = _as_image(left, "left image"), _as_image(right, "right image")
     for name, v in (("min_disparity", min_disparity), ("max_disparity", max_disparity)):
-        if isinstance(v, bool) or not float(v).is_integer():
-            raise InputError(f"{name} must be an integer number of pixels, got {v!r}")
-    values = m.resolve(params)
+        try:
+            ok = not isinstance(v, (bool, str)) and float(v).is_integer()
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise InputError(f"{name} must be an integer number of pixels, got {v!r:.40}")
+    values = m.resolve(_mapping(params, "stereo parameters"))
     disp = m.pair(left, right, int(min_disparity), int(max_disparity), values,
                   progress=progress, cancelled=cancelled)
     return np.asarray(disp, dtype=np.float32)
@@ -73,11 +82,48 @@ def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progres
 
 # --- Blender-side jobs -------------------------------------------------------------------------
 
+def _mapping(value, what):
+    """``value`` as a dict of str names (``None``: empty), or an InputError naming ``what``."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise InputError(f"{what} must be a dict of name: value, got {type(value).__name__} "
+                         f"{value!r:.60}")
+    for k in value:
+        if not isinstance(k, str) or not k:
+            raise InputError(f"{what}: names must be non-empty strings, got {k!r}")
+    return dict(value)
+
+
+def _resolution(resolution):
+    """``(width, height)`` as two positive ints, or an InputError."""
+    if resolution is None:
+        return None
+    ok = isinstance(resolution, (tuple, list, np.ndarray)) and len(resolution) == 2
+    if ok:
+        try:
+            ok = all(not isinstance(v, (bool, np.bool_)) and float(v).is_integer() and v > 0
+                     for v in resolution)
+        except (TypeError, ValueError):
+            ok = False
+    if not ok:
+        raise InputError(f"resolution must be (width, height) in pixels, two positive integers, "
+                         f"got {resolution!r:.60}")
+    return int(resolution[0]), int(resolution[1])
+
+
 def _rig_settings(rig, resolution=None, samples=None, settings=None):
     decl = registry.rig(rig)
     values = {}
     params = {p.name: p for p in decl["params"]}
-    raw = dict(settings or {})
+    raw = _mapping(settings, f"rig {rig} settings")
+    resolution = _resolution(resolution)
+    for name, given in (("resolution_x", resolution), ("resolution_y", resolution),
+                        ("samples", samples)):
+        if given is not None and name in raw:  # --samples 8 --set samples=abc
+            raise InputError(f"rig setting {name} is given twice (as a setting, "
+                             f"{name}={raw[name]!r}, and as "
+                             f"{'resolution' if name != 'samples' else 'samples'}); give it once")
     if resolution is not None:
         raw["resolution_x"], raw["resolution_y"] = resolution
     if samples is not None:
@@ -95,7 +141,7 @@ def _split_overrides(method, rig, overrides):
     mparams, rparams = {}, {}
     method_names = {p.name for p in method.params}
     rig_names = {p.name for p in registry.rig(rig)["params"]}
-    for k, v in (overrides or {}).items():
+    for k, v in _mapping(overrides, "overrides").items():
         if k in method_names:
             mparams[k] = v
         elif k in rig_names:
@@ -123,6 +169,19 @@ def _check_object_spec(obj, object_name):
             raise InputError(f"object file {obj} does not exist")
         if ext == ".blend" and not object_name:
             raise InputError(f"{obj} is a .blend file: name the object with --object NAME")
+
+
+def _start_blender():
+    """Import bpy, the Blender side of ScanLab and the OpenImageIO inside bpy, with stop
+    signals held: an interrupt while a C extension initialises turns into ``ImportError:
+    initialization failed`` or a crash; a held one is raised as KeyboardInterrupt after it."""
+    from ..core.signals import deferred, interruption_point
+    interruption_point("before-blender")
+    with deferred("blender-import"):
+        import bpy  # noqa: F401
+        from ..addon import capture, importers, scene  # noqa: F401
+        capture._oiio()
+    interruption_point("blender-started")
 
 
 def _build_scene(obj, rig, object_name, settings):
@@ -159,11 +218,11 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
     """
     if out is None:
         raise InputError("capture: give an output folder (out=...)")
+    check_output(out, [obj], overwrite, "capture")
+    memory.limit_bytes()
     values = _rig_settings(rig, resolution, samples, settings)
     _check_object_spec(obj, object_name)
-    if os.path.exists(out) and not overwrite:
-        raise ScanLabError(f"capture {os.path.abspath(out)} already exists; choose another folder "
-                           "or pass --force (overwrite=True) to replace it")
+    _start_blender()
     from ..addon.capture import capture_rig
     _, root = _build_scene(obj, rig, object_name, values)
     return capture_rig(root, out, overwrite=overwrite, progress=progress, cancelled=cancelled)
@@ -187,13 +246,17 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     """
     if out is None:
         raise InputError("reconstruct: give an output folder (out=...)")
+    check_output(out, [capture_dir], overwrite)
+    memory.limit_bytes()
     cap = Capture.load(capture_dir)
     m = registry.get(method)
     m.check_rig(cap.rig)
-    values = m.resolve(params)
+    values = m.resolve(_mapping(params, "params"))
+    fuse_params = _mapping(fuse_params, "fuse_params")
     from .fused_scan import fuse_and_save, resolve_options
     options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
-    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+    with atomic_folder(out, overwrite=overwrite, what="output folder",
+                       inputs=[capture_dir]) as tmp:
         if options is None:
             summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
         else:
@@ -231,14 +294,17 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     from ..core.io.exchange import read_image_sequence
     if out is None:
         raise InputError("sfm: give an output folder (out=...)")
+    check_output(out, [images_dir], overwrite)
+    memory.limit_bytes()
     m = registry.get(method)
     m.check_rig("orbit")  # before reading the images: refuses methods of other rigs
     cap = read_image_sequence(images_dir, focal_px, estimate_focal)
-    params = dict(params or {})
+    params = _mapping(params, "params")
     if estimate_focal and focal_px is not None:
         params.setdefault("focal_px", focal_px)
     values = m.resolve(params)
-    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+    with atomic_folder(out, overwrite=overwrite, what="output folder",
+                       inputs=[images_dir]) as tmp:
         summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
     summary["out"] = os.path.abspath(out)
     summary["frames"] = len(cap.frames)
@@ -439,8 +505,11 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     """
     if out is None:
         raise InputError("scan: give an output folder (out=...)")
+    check_output(out, [obj], overwrite)
+    memory.limit_bytes()
     from .fused_scan import capture_more_views, fuse_and_save, resolve_options
-    options = resolve_options(rig, fuse, texture, views, texture_size, fuse_params)
+    options = resolve_options(rig, fuse, texture, views, texture_size,
+                              _mapping(fuse_params, "fuse_params"))
     from ..core.progress import subrange
     m = registry.get(method)
     registry.rig(rig)
@@ -451,9 +520,12 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     _check_object_spec(obj, object_name)
     # import Blender before the output folder exists: an interrupt during bpy's start-up
     # must not leave a partial folder or a traceback
+    _start_blender()
     from ..addon.capture import capture_rig
     from ..addon.importers import import_result
-    with atomic_folder(out, overwrite=overwrite, what="output folder") as tmp:
+    from ..core.signals import interruption_point
+    with atomic_folder(out, overwrite=overwrite, what="output folder", inputs=[obj]) as tmp:
+        interruption_point("output-folder")
         t0 = time.perf_counter()
         _, root = _build_scene(obj, rig, object_name, settings)
         cap_dir = os.path.join(tmp, "capture")
@@ -486,7 +558,8 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
 def _save_blend(path):
     import bpy
     from ..addon.capture import blender_log_hidden
-    with blender_log_hidden():
+    from ..core.signals import deferred
+    with deferred("save-blend"), blender_log_hidden():
         bpy.ops.wm.save_as_mainfile(filepath=path, check_existing=False, copy=True)
     for extra in (path + "1",):
         if os.path.exists(extra):

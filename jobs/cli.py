@@ -12,6 +12,7 @@ import time
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 128 + 13  # as a program killed by SIGPIPE
 
 
 class UsageError(Exception):
@@ -363,13 +364,18 @@ def _cmd_stereo(args, progress):
     from . import api
     from ..core.io.images import read_image
     from ..core.io.pfm import write_pfm
-    from ..core.errors import ScanLabError
-    if os.path.exists(args.out) and not args.force:
-        raise ScanLabError(f"{args.out} already exists; pass --force to replace it")
+    _refuse_existing(args.out, args.force, [args.left, args.right], "disparity file")
+    params = _parse_set(args.set)
+    for name in params:  # they would collide with stereo()'s own arguments (a TypeError)
+        if name in ("max_disparity", "min_disparity"):
+            raise UsageError(f"--set {name}: give the disparity range with "
+                             f"--{name[:3]}-disp, not --set")
+        if name in ("method", "left", "right", "progress", "cancelled"):
+            raise UsageError(f"--set {name}: not a parameter of method {args.method}")
     left, right = read_image(args.left), read_image(args.right)
     t0 = time.perf_counter()
     disp = api.stereo(left, right, method=args.method, max_disparity=args.max_disp,
-                      min_disparity=args.min_disp, progress=progress, **_parse_set(args.set))
+                      min_disparity=args.min_disp, progress=progress, **params)
     write_pfm(args.out, disp)
     valid = float((disp == disp).mean())
     print(f"{args.method}: {disp.shape[1]}x{disp.shape[0]} disparity in "
@@ -383,8 +389,12 @@ def _cmd_evaluate(args, progress):
     from ..core.errors import FileFormatError
     from ..core.io.images import read_image, write_png
     from ..core.io.pfm import read_pfm
+    if not 0 < args.threshold < float("inf"):
+        raise UsageError(f"--threshold {args.threshold:g}: the bad-pixel threshold must be a "
+                         "positive number of pixels")
     out = args.error_image or os.path.splitext(args.disparity)[0] + "_error.png"
-    _refuse_existing(out, args.force)
+    _refuse_existing(out, args.force, [args.disparity, args.ground_truth, args.mask],
+                     "error image")
     disp, gt = read_pfm(args.disparity), read_pfm(args.ground_truth)
     if disp.shape != gt.shape:
         raise FileFormatError(f"{args.disparity} is {disp.shape[1]}x{disp.shape[0]} but "
@@ -413,16 +423,16 @@ def _cmd_evaluate(args, progress):
     return 0
 
 
-def _refuse_existing(path, force):
-    from ..core.errors import ScanLabError
-    if os.path.exists(path) and not force:
-        raise ScanLabError(f"{path} already exists; pass --force to replace it")
+def _refuse_existing(path, force, inputs, what="output file"):
+    """An output file that exists only with --force, and never an input or a folder."""
+    from ..core.io.atomic import check_output
+    check_output(path, inputs, force, what, file=True)
 
 
 def _cmd_align(args, progress):
     import numpy as np
     from ..core.surface import align_files
-    _refuse_existing(args.out, args.force)
+    _refuse_existing(args.out, args.force, [args.source, args.target], "aligned copy")
     params = {"method": args.method, "trim": args.trim}
     if args.max_distance is not None:
         params["max_distance"] = args.max_distance
@@ -440,7 +450,7 @@ _MESH_PARAMS = {"depth": int, "screening": float, "trim": float, "resolution": i
 def _cmd_mesh(args, progress):
     from ..core.errors import InputError
     from ..core.surface import mesh_file
-    _refuse_existing(args.out, args.force)
+    _refuse_existing(args.out, args.force, [args.points], "mesh file")
     params = {}
     for k, v in _parse_set(args.set).items():
         if k not in _MESH_PARAMS:
@@ -492,6 +502,7 @@ def _cmd_batch(args, progress):
 
 def main(argv=None):
     """Entry point of the ``scanlab`` command; returns the exit code."""
+    from ..core.signals import interrupting_signals
     from ..core.errors import ScanLabError
     try:
         args = _parser().parse_args(argv)
@@ -506,15 +517,36 @@ def main(argv=None):
                "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo, "batch": _cmd_batch,
                "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture,
                "sfm": _cmd_sfm}[args.command]
+    # SIGTERM and SIGHUP end a run as Ctrl-C does: the same clean-up, nothing partial left
+    with interrupting_signals() as received:
+        try:
+            code = handler(args, progress)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+            return code
+        except (ScanLabError, UsageError) as err:
+            progress.done() if progress.tty and progress.last_line else None
+            print(f"scanlab: error: {err}", file=sys.stderr)
+            return EXIT_USER_ERROR
+        except BrokenPipeError:  # `scanlab methods | head -1`: the reader has what it wanted
+            _silence_stdout()
+            return EXIT_BROKEN_PIPE
+        except OSError as err:  # full or read-only disk, a file where a folder should be ...
+            from ..core.io.atomic import describe_os_error
+            print(f"scanlab: error: {describe_os_error(err)}", file=sys.stderr)
+            return EXIT_USER_ERROR
+        except KeyboardInterrupt:
+            name = f" ({received[-1].name})" if received else ""
+            print(f"scanlab: interrupted; no partial output was left{name}", file=sys.stderr)
+            return 128 + (int(received[-1]) if received else 2)
+
+
+def _silence_stdout():
     try:
-        return handler(args, progress)
-    except (ScanLabError, UsageError) as err:
-        progress.done() if progress.tty and progress.last_line else None
-        print(f"scanlab: error: {err}", file=sys.stderr)
-        return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print("scanlab: interrupted; no partial output was left", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ import numpy as np
 from ..camera import Camera, intrinsics
 from ..capture import Capture, CaptureWriter
 from ..errors import CaptureError, FileFormatError, InputError, ScanLabError
-from .atomic import atomic_folder, atomic_write_bytes, safe_join
+from .atomic import atomic_folder, atomic_write_bytes, check_output, safe_join
 from .images import linear_to_srgb, read_image, write_png
 from .pfm import read_pfm, write_pfm
 
@@ -76,8 +76,10 @@ def export_capture(capture_dir, fmt, out, overwrite=False):
     """Export a capture folder to ``fmt`` (one of :data:`FORMATS`) in the new folder ``out``."""
     if fmt not in FORMATS:
         raise ScanLabError(f"unknown export format {fmt!r}; use one of {', '.join(FORMATS)}")
+    check_output(out, [capture_dir], overwrite, "export folder")
     cap = Capture.load(capture_dir)
-    with atomic_folder(out, overwrite=overwrite, what="export folder") as tmp:
+    with atomic_folder(out, overwrite=overwrite, what="export folder",
+                       inputs=[capture_dir]) as tmp:
         {"colmap": _export_colmap, "nerfstudio": _export_nerfstudio,
          "middlebury": _export_middlebury}[fmt](cap, tmp)
     return os.path.abspath(out)
@@ -295,6 +297,7 @@ def import_capture(folder, out, overwrite=False):
     ``disp0.pfm``) or a folder with ``calibration.json`` (see the module docstring).
     """
     folder = os.fspath(folder)
+    check_output(out, [folder], overwrite, "capture")
     if not os.path.isdir(folder):
         raise CaptureError(f"photo folder {folder} does not exist")
     if os.path.isfile(os.path.join(folder, "calib.txt")):
