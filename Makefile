@@ -1,4 +1,4 @@
-# ScanLab: make setup | demo | test | bench | extension
+# ScanLab: make setup | demo | test | bench | extension | extension-wheels | test-compat
 # The main venv runs the newest Blender LTS (bpy 5.2, Python 3.13). Python 3.13 is found on PATH,
 # then under pyenv (these machines keep it there without putting it on PATH).
 PYTHON_VERSION := 3.13
@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 export NUMBA_CACHE_DIR := $(CURDIR)/.cache/numba
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: setup demo test test-core test-blender bench extension extension-wheels clean
+.PHONY: setup demo test test-core test-blender bench extension extension-wheels test-compat clean
 
 setup: $(STAMP)
 
@@ -47,11 +47,24 @@ extension: setup
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
 
-# the zip with the wheels of numba, OpenCV, scikit-image, xatlas and scipy for one platform
-# (PLATFORM=linux-x64|windows-x64|macos-arm64), for a Blender whose Python lacks them
-PLATFORM ?= linux-x64
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
+
+# the zips with the wheels of numba, OpenCV, scikit-image, xatlas and scipy for Python 3.11
+# (Blender 4.5) and 3.13 (5.2, 5.3), one per platform (PLATFORM=linux-x64 for one), for a
+# Blender whose Python lacks them: dist/scanlab-$(VERSION)-<platform>.zip
+PLATFORM ?= linux-x64 windows-x64 macos-arm64
 extension-wheels: setup
 	$(PY) tools/extension_wheels.py --platform $(PLATFORM) --out dist --blender-ext $(BLENDER_EXT)
+
+# each Blender of the support matrix in a fresh venv with only its bpy (under .cache/compat):
+# the zips installed through the extension system, every rig, the README's operator script
+# (COMPAT_VERSIONS=4.5.18 for one; tests/compat/matrix.py)
+COMPAT_VERSIONS ?= 4.5.18 5.2.4 5.3.1
+test-compat: setup
+	$(MAKE) --no-print-directory extension-wheels PLATFORM=linux-x64
+	$(MAKE) --no-print-directory extension
+	$(PY) tests/compat/matrix.py --zip dist/scanlab-$(VERSION)-linux_x64.zip \
+	  --plain dist/scanlab-$(VERSION).zip --versions $(COMPAT_VERSIONS)
 
 clean:
 	rm -rf out dist build .cache .pytest_cache

@@ -3,7 +3,8 @@
 Images: Cycles on the CPU, denoising off, single-layer 32-bit EXR read back as float32.
 Ground truth of the chosen cameras: a separate 1-sample render with a 0.01 px pixel filter
 (depth, position and object index come from the first sample only; see BLENDER-NOTES) into one
-multilayer EXR, read with the OpenImageIO that ships inside Blender.
+multilayer EXR, read with the OpenImageIO that ships inside Blender (what differs between Blender
+versions is in :mod:`.compat`).
 Everything the capture changes in the scene is recorded and restored in a ``finally``; the
 folder is written through :class:`~scanlab.core.capture.CaptureWriter`, so a cancelled or failed
 capture leaves nothing.
@@ -24,7 +25,7 @@ from mathutils import Color, Euler, Matrix, Quaternion, Vector
 from ..core.capture import CaptureWriter
 from ..core.errors import FileFormatError, InputError
 from ..core.progress import check_cancelled, report
-from . import rigs
+from . import compat, preferences, rigs
 from .convert import camera_from_blender, light_to_dict
 from .signals import defer_sigint
 
@@ -51,9 +52,14 @@ class SceneState:
             self._saved.append((owner, attr, old))
         setattr(owner, attr, value)
 
-    def call_on_restore(self, undo):
+    def call_on_restore(self, undo, key=None):
         """Call ``undo()`` on restore, in reverse order with the attribute changes (for a change
-        that is not an attribute, e.g. a material slot added for the capture)."""
+        that is not an attribute, e.g. a material slot added for the capture). With a ``key``,
+        only the first call for that key is recorded."""
+        if key is not None:
+            if key in self._seen:
+                return
+            self._seen.add(key)
         self._saved.append((None, undo, None))
 
     def restore(self):
@@ -72,46 +78,33 @@ class SceneState:
         return errors
 
 
-def _oiio():
-    """OpenImageIO from the bpy wheel (its site-packages is not on sys.path by default)."""
-    try:
-        import OpenImageIO
-    except ImportError:
-        site = os.path.join(bpy.utils.system_resource("PYTHON"), "lib",
-                            f"python{sys.version_info[0]}.{sys.version_info[1]}", "site-packages")
-        if site not in sys.path:
-            sys.path.append(site)
-        import OpenImageIO
-    return OpenImageIO
-
-
 def read_exr_layers(path):
-    """Every part of a (multilayer) EXR as float32 arrays by pass name ("Combined", "Depth"...).
+    """Every pass of a (multilayer) EXR as float32 arrays by name ("Combined", "Depth", "Normal",
+    "Object Index", "Position"), whichever way the Blender version laid out its parts.
 
     Returns
     -------
     dict of str -> (H, W, C) float32
         Row 0 at the top.
     """
-    oiio = _oiio()
+    oiio = compat.openimageio()
     inp = oiio.ImageInput.open(path)
     if inp is None:
         raise FileFormatError(f"cannot open render {path}: {oiio.geterror()}")
-    out = {}
+    parts = []
     try:
         i = 0
         while inp.seek_subimage(i, 0):
             spec = inp.spec()
             # the subimage index must be passed, otherwise every read returns part 0
             px = inp.read_image(i, 0, 0, spec.nchannels, oiio.FLOAT)
-            name = spec.getattribute("name") or f"part{i}"
-            key = name.rsplit(".", 1)[-1] if "." in name else name
-            out[key] = np.asarray(px, dtype=np.float32).reshape(spec.height, spec.width,
-                                                                spec.nchannels)
+            parts.append((spec.getattribute("name"), list(spec.channelnames),
+                          np.asarray(px, dtype=np.float32).reshape(spec.height, spec.width,
+                                                                   spec.nchannels)))
             i += 1
     finally:
         inp.close()
-    return out
+    return compat.exr_passes(parts)
 
 
 def read_exr_rgb(path):
@@ -123,15 +116,31 @@ def read_exr_rgb(path):
     return np.ascontiguousarray(np.repeat(img[:, :, :1], 3, axis=2))
 
 
+def render_log_shown():
+    """Whether Blender's render log reaches stdout: SCANLAB_RENDER_LOG=1 (or 0) decides, else
+    the add-on preference "Show render log"; off by default."""
+    env = os.environ.get("SCANLAB_RENDER_LOG", "").strip().lower()
+    if env:
+        return env not in ("0", "false", "no", "off")
+    try:
+        prefs = preferences.get()
+    except (AttributeError, RuntimeError):  # no preferences in this context
+        prefs = None
+    return bool(prefs is not None and prefs.show_render_log)
+
+
 @contextlib.contextmanager
 def blender_log_hidden():
-    """Blender's C code logs every render and save ("Saved: ...") on file descriptor 1; the
-    command line sets SCANLAB_RENDER_LOG=0 so its progress bar and printed results stay
-    readable."""
-    if os.environ.get("SCANLAB_RENDER_LOG", "1") != "0":
+    """Blender's C code logs every render and save ("Fra: ...", "Saved: ...", 26 lines for the
+    README's script) on file descriptor 1, below Python's sys.stdout; a script's own output and
+    the command line's progress stay readable without it. See :func:`render_log_shown`."""
+    if render_log_shown():
         yield
         return
-    libc = ctypes.CDLL(None)
+    try:
+        libc = ctypes.CDLL(None)  # POSIX; on Windows the C runtime flushes on its own
+    except (OSError, TypeError):
+        libc = None
     sys.stdout.flush()
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
@@ -139,7 +148,8 @@ def blender_log_hidden():
         os.dup2(devnull, 1)
         yield
     finally:
-        libc.fflush(None)  # what C stdio still buffers goes to /dev/null, not after the restore
+        if libc is not None:
+            libc.fflush(None)  # what C stdio still buffers goes to /dev/null, not after restore
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
@@ -176,12 +186,7 @@ def _setup_common(scene, state, settings):
     state.set(vs, "look", "None")
     state.set(vs, "exposure", 0.0)
     state.set(vs, "gamma", 1.0)
-    im = r.image_settings
-    state.set(im, "media_type", "IMAGE")
-    state.set(im, "file_format", "OPEN_EXR")
-    state.set(im, "color_mode", "RGB")
-    state.set(im, "color_depth", "32")
-    state.set(im, "exr_codec", "ZIP")
+    compat.use_exr(state, r.image_settings)
     state.set(r, "filepath", r.filepath)
     state.set(scene, "camera", scene.camera)
 
@@ -189,8 +194,7 @@ def _setup_common(scene, state, settings):
 def _setup_images(scene, state, settings):
     state.set(scene.cycles, "samples", int(settings.get("samples", 16)))
     state.set(scene.render, "film_transparent", False)
-    state.set(scene.render.image_settings, "media_type", "IMAGE")
-    state.set(scene.render.image_settings, "color_mode", "RGB")
+    compat.use_exr(state, scene.render.image_settings)
 
 
 def _setup_ground_truth(scene, state):
@@ -200,8 +204,7 @@ def _setup_ground_truth(scene, state):
     state.set(scene.render, "film_transparent", True)
     for p in ("use_pass_z", "use_pass_normal", "use_pass_object_index", "use_pass_position"):
         state.set(view_layer, p, True)
-    state.set(scene.render.image_settings, "media_type", "MULTI_LAYER_IMAGE")
-    state.set(scene.render.image_settings, "color_depth", "32")
+    compat.use_exr(state, scene.render.image_settings, multilayer=True)
 
 
 def _apply_frame(scene, state, root, frame, target):
@@ -268,8 +271,14 @@ def surface_samples(obj, n=SURFACE_POINTS, seed=0):
 
 
 def _ground_truth(layers, pass_index):
+    missing = [p for p in ("Depth", "Normal", "Object Index") if p not in layers]
+    if missing:
+        raise FileFormatError(f"the ground-truth render has no {', '.join(missing)} pass "
+                              f"(it has {', '.join(sorted(layers)) or 'none'})")
     depth = layers["Depth"][:, :, 0].copy()
-    alpha = layers["Combined"][:, :, 3] if "Combined" in layers else np.ones_like(depth)
+    combined = layers.get("Combined")
+    alpha = combined[:, :, 3] if combined is not None and combined.shape[2] > 3 \
+        else np.ones_like(depth)
     background = (depth > _BACKGROUND_DEPTH) | (alpha <= 0.0)
     depth[background] = np.nan
     normals = layers["Normal"][:, :, :3].copy()

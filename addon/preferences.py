@@ -1,4 +1,5 @@
-"""Add-on preferences: default folders, threads, render samples, memory limit for volumes."""
+"""Add-on preferences: default folders, threads, render samples, memory limit for volumes, and
+whether Blender's render log reaches the console."""
 
 import os
 from contextlib import contextmanager
@@ -7,6 +8,8 @@ import bpy
 
 #: The extension's top-level package ("bl_ext.<repo>.scanlab", or "scanlab" in development).
 PACKAGE = __package__.rsplit(".", 1)[0]
+#: One line when a dependency is missing (then only these preferences are registered).
+MISSING = []
 
 
 class SCANLAB_AP_preferences(bpy.types.AddonPreferences):
@@ -25,10 +28,20 @@ class SCANLAB_AP_preferences(bpy.types.AddonPreferences):
         name="Memory limit (MB)", default=0, min=0,
         description="Largest cost volume / voxel grid a method may allocate (0 = ScanLab's "
                     "default of 4 GB)")
+    show_render_log: bpy.props.BoolProperty(
+        name="Show render log", default=False,
+        description="Let Blender's render log (\"Fra: ...\", \"Saved: ...\") through to the "
+                    "console while ScanLab renders; the environment variable "
+                    "SCANLAB_RENDER_LOG=1 or 0 overrides this")
 
     def draw(self, context):
         col = self.layout.column()
-        for name in ("capture_root", "threads", "default_samples", "memory_limit_mb"):
+        for line in MISSING:
+            col.label(text=line, icon="ERROR")
+        if MISSING:
+            return
+        for name in ("capture_root", "threads", "default_samples", "memory_limit_mb",
+                     "show_render_log"):
             col.prop(self, name)
 
 
