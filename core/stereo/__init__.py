@@ -60,7 +60,7 @@ def _register_local():
 
 _register_local()
 
-for _mod in ("dp", "coarse_to_fine", "variational", "graphcut"):
+for _mod in ("dp", "sgm", "coarse_to_fine", "variational", "graphcut"):
     try:
         importlib.import_module(f"{__name__}.{_mod}")
     except ModuleNotFoundError as _err:

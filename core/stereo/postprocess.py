@@ -231,15 +231,20 @@ def _median(d, r, out):
             if not np.isfinite(d[y, x]):
                 out[y, x] = d[y, x]
                 continue
+            # insertion sort of the valid window values (at most (2r+1)^2, no allocation)
             n = 0
             for yy in range(max(0, y - r), min(H, y + r + 1)):
                 for xx in range(max(0, x - r), min(W, x + r + 1)):
                     v = d[yy, xx]
                     if np.isfinite(v):
-                        buf[n] = v
+                        i = n
+                        while i > 0 and buf[i - 1] > v:
+                            buf[i] = buf[i - 1]
+                            i -= 1
+                        buf[i] = v
                         n += 1
-            s = np.sort(buf[:n])
-            out[y, x] = s[n // 2] if n % 2 == 1 else np.float32(0.5) * (s[n // 2 - 1] + s[n // 2])
+            out[y, x] = buf[n // 2] if n % 2 == 1 else (np.float32(0.5) *
+                                                        (buf[n // 2 - 1] + buf[n // 2]))
 
 
 def median_filter(disp, size=3):

@@ -118,8 +118,8 @@ def test_the_orbit_capture_reaches_the_solvers():
 #: SSSD, plane sweep, Helmholtz costs, PMVS patch arrays bounded by the image cells) and so
 #: check it first. The others stream (box-window stereo, spacetime: row chunks) or hold only
 #: image-sized arrays.
-VOLUME_METHODS = ("dp", "variational", "gc_expansion", "gc_swap", "multibaseline", "plane_sweep",
-                  "visual_hull", "voxel_coloring", "space_carving", "helmholtz", "pmvs")
+VOLUME_METHODS = ("dp", "sgm", "variational", "gc_expansion", "gc_swap", "multibaseline",
+                  "plane_sweep", "visual_hull", "voxel_coloring", "space_carving", "helmholtz", "pmvs")
 #: Methods that allocate more than the images but check nothing yet (none now; a new method
 #: may be listed here while its check is missing, and the README says so).
 UNCHECKED = ()

@@ -53,8 +53,8 @@ def _noise_pair(shift=6, h=48, w=96, seed=1):
 # ------------------------------------------------------------------ registry
 def test_methods_registered():
     names = {m.name for m in registry.methods(family="stereo")}
-    assert {"ssd", "sad", "ncc", "census", "dp", "coarse_to_fine", "variational"} <= names
-    for n in ("ssd", "dp", "coarse_to_fine", "variational"):
+    assert {"ssd", "sad", "ncc", "census", "dp", "sgm", "coarse_to_fine", "variational"} <= names
+    for n in ("ssd", "dp", "sgm", "coarse_to_fine", "variational"):
         m = registry.get(n)
         assert m.pair is not None and m.rigs == ("stereo",) and m.result == "depth"
 
@@ -247,7 +247,7 @@ def test_triangulate_points_general_rig():
 
 
 # ------------------------------------------------------------------ bad input, every method
-@pytest.mark.parametrize("name", ["sad", "ncc", "census", "dp", "coarse_to_fine",
+@pytest.mark.parametrize("name", ["sad", "ncc", "census", "dp", "sgm", "coarse_to_fine",
                                   "variational"])
 def test_bad_input_every_method(name):
     m = registry.get(name)
@@ -270,7 +270,7 @@ def test_bad_input_every_method(name):
 @pytest.mark.parametrize("name,params,bound", [
     ("sad", {}, 0.008), ("ncc", {}, 0.008), ("census", {"lr_check": True}, 0.008),
     ("dp", {}, 0.02),                       # integer disparities: about 1.3 % depth steps
-    ("dp", {"refine": "variational"}, 0.008), ("coarse_to_fine", {}, 0.01),
+    ("dp", {"refine": "variational"}, 0.008), ("sgm", {}, 0.008), ("coarse_to_fine", {}, 0.01),
     ("variational", {}, 0.008)])
 def test_every_method_runs_on_a_toed_in_capture(name, params, bound):
     import sys
