@@ -181,6 +181,9 @@ def _parser():
     s.add_argument("--method", default="point_to_plane", choices=("point_to_plane", "point_to_point"))
     s.add_argument("--trim", type=float, default=0.9, help="fraction of closest pairs kept")
     s.add_argument("--max-distance", type=float, help="reject pairs farther apart (metres)")
+    s.add_argument("--coarse", action="store_true",
+                   help="also search for the pose from features (FPFH + RANSAC): for clouds "
+                   "with no rough initial alignment")
     s.add_argument("--force", action="store_true")
 
     s = sub.add_parser("mesh", help="a watertight mesh from oriented points (Poisson or TSDF)")
@@ -433,10 +436,8 @@ def _cmd_align(args, progress):
     import numpy as np
     from ..core.surface import align_files
     _refuse_existing(args.out, args.force, [args.source, args.target], "aligned copy")
-    params = {"method": args.method, "trim": args.trim}
-    if args.max_distance is not None:
-        params["max_distance"] = args.max_distance
-    T, rmse = align_files(args.source, args.target, args.out, **params)
+    T, rmse = align_files(args.source, args.target, args.out, method=args.method,
+                          trim=args.trim, max_distance=args.max_distance, coarse=args.coarse)
     print(np.array2string(np.asarray(T), precision=6, suppress_small=True))
     print(f"rmse: {rmse:.6g} m")
     print(f"aligned copy of {args.source} written to {args.out}")

@@ -11,7 +11,6 @@ from ..io.ply import read_ply, write_ply
 from ..results import CameraSet, DepthMap, Mesh, NormalMap, PointCloud, VoxelGrid
 from ._common import estimate_normals, transform_points, vertex_normals
 from .clean import clean_mesh
-from .icp import icp
 from .poisson import poisson_reconstruct
 from .tsdf import tsdf_from_points, tsdf_fuse
 
@@ -335,17 +334,22 @@ def _cloud_from_ply(path):
     return d, PointCloud(d["points"], d.get("colors"), d.get("normals"), extra)
 
 
-def align_files(source, target, out, **params):
+def align_files(source, target, out, method="point_to_plane", trim=0.9, max_distance=None,
+                coarse=False, voxel_frac=0.02):
     """``scanlab align SOURCE.ply TARGET.ply --out ALIGNED.ply``.
 
-    Aligns SOURCE onto TARGET by ICP (``params`` go to :func:`icp`: ``method``, ``trim``,
-    ``max_distance``, ``levels`` ...), writes SOURCE with the transform applied to ``out``
-    (same points in the same order, normals rotated, colours, faces and other properties
-    kept) and returns ``(T, rmse)``: the (4, 4) transform and the inlier RMSE (metres).
+    Aligns SOURCE onto TARGET by :func:`.register.align_pair` (ICP on voxel-downsampled
+    clouds, ``voxel_frac`` of the diagonal, then on all points; ``coarse`` adds feature-based
+    starts for clouds with no initial alignment), writes SOURCE with the transform applied to
+    ``out`` (same points in the same order, normals rotated, colours, faces and other
+    properties kept) and returns ``(T, rmse)``: the (4, 4) transform and the inlier RMSE
+    (metres).
     """
+    from .register import align_pair
     src_d, src = _cloud_from_ply(source)
     _, tgt = _cloud_from_ply(target)
-    res = icp(src, tgt, **params)
+    res = align_pair(src.points, tgt.points, src.normals, tgt.normals, coarse=coarse,
+                     voxel_frac=voxel_frac, method=method, trim=trim, max_distance=max_distance)
     T = res.transform
     pts = transform_points(T, src.points)
     nrm = None if src.normals is None else src.normals @ T[:3, :3].T

@@ -19,6 +19,10 @@ surface slides over itself, so its fixed-point iteration is sped up by Anderson 
 the pose (as in Zhang, Yao and Deng 2021, "Fast and robust iterative closest point"), an
 accelerated pose kept only when it lowers the weighted mean squared distance.
 
+Both variants reject pairs on the target's boundary; point-to-plane by default also lowers
+the trim share to the overlap the current distances suggest (the fractional RMSD of Chetverikov et al. 2005), so
+a partial overlap's far pairs neither pull the pose nor set the robust scale.
+
 Coarse to fine: the first levels use random subsets of the source (1/16, 1/4, ...), the last
 all of it. Global relaxation: pairwise alignments give virtual correspondences
 ``(p in scan i, T_ij p in scan j)``; the absolute poses minimise ``sum |P_i p - P_j q|^2`` over
@@ -117,10 +121,29 @@ def _step_point_to_point(p, q, w):
     return rigid(R, mq - R @ mp)
 
 
-def _weights(d, trim, robust):
-    """Inlier mask and weights for distances ``d`` (trimmed, gated, Tukey-weighted)."""
+def _overlap_share(d, lowest=0.2, power=3.0):
+    """The share of pairs in the overlap, estimated from the distances ``d`` alone: the
+    ``xi`` in [lowest, 1] minimising ``rms(d of the xi * m closest pairs) / xi**power``
+    (the fractional RMSD of Chetverikov et al. 2005, trimmed ICP on partial overlaps)."""
+    m = len(d)
+    s = np.sort(d)
+    xi = np.arange(1, m + 1) / m
+    rms = np.sqrt(np.cumsum(s * s) / np.arange(1, m + 1))
+    first = int(lowest * (m - 1))
+    score = rms[first:] / np.maximum(xi[first:], 1e-300) ** power
+    return float(xi[first + int(np.argmin(score))])
+
+
+def _weights(d, trim, robust, auto_trim=False):
+    """Inlier mask and weights for distances ``d`` (trimmed, gated, Tukey-weighted).
+
+    ``auto_trim`` lowers ``trim`` to the overlap share the distances suggest
+    (:func:`_overlap_share`), so that a partial overlap's far pairs neither pull the pose nor
+    set the robust scale."""
     m = len(d)
     keep = np.ones(m, dtype=bool)
+    if auto_trim and m > 10:
+        trim = min(trim, _overlap_share(d))
     if trim < 1.0 and m > 10:
         cut = np.partition(d, int(trim * (m - 1)))[int(trim * (m - 1))]
         keep &= d <= cut
@@ -260,7 +283,7 @@ def _point_to_point_level(p_all, T, tree, tgt, nrm, boundary, gate, max_distance
 def icp(source, target, *, init=None, method="point_to_plane", max_distance=None, trim=0.9,
         robust="tukey", levels=3, max_iterations=None, tolerance=1e-9, target_normals=None,
         k_normals=12, closest="surface", reject_boundary=True, history=5, seed=0,
-        progress=None, cancelled=None):
+        auto_trim=True, progress=None, cancelled=None):
     """Align ``source`` onto ``target`` by iterative closest points.
 
     Parameters
@@ -292,12 +315,15 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         Point-to-point partner: the closest point on the target's tangent plane at the
         nearest sample, or the nearest sample itself.
     reject_boundary : bool
-        Point-to-point: drop pairs whose target sample lies on the target's boundary (partial
-        overlaps).
+        Drop pairs whose target sample lies on the target's boundary (partial overlaps: the
+        part of the source outside the overlap would otherwise pull toward the edge).
     history : int
         Poses remembered by the Anderson acceleration of point-to-point (0 = plain ICP).
     seed : int
         Seed of the subsampling.
+    auto_trim : bool
+        Point-to-plane: lower ``trim`` each iteration to the overlap share estimated from
+        the distances (partial overlaps).
 
     Returns
     -------
@@ -329,6 +355,8 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
     if method == "point_to_plane":
         if nrm is None:
             nrm = estimate_normals(tgt, k=k_normals, orient="none", tree=tree)
+        if reject_boundary:
+            boundary = _target_features(tgt, tree, k_normals, False)[1]
     elif reject_boundary or (closest == "surface" and nrm is None):
         est, boundary = _target_features(tgt, tree, k_normals,
                                          closest == "surface" and nrm is None)
@@ -354,10 +382,12 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
             p = p_all @ T[:3, :3].T + T[:3, 3]
             d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
             ok = np.isfinite(d)
+            if boundary is not None:
+                ok[ok] &= ~boundary[j[ok]]
             if ok.sum() < 6:
                 raise InputError("icp: fewer than 6 point pairs within max_distance; the clouds "
                                  "do not overlap or max_distance is too small")
-            keep, w, sigma = _weights(d[ok], trim, robust)
+            keep, w, sigma = _weights(d[ok], trim, robust, auto_trim)
             idx = np.flatnonzero(ok)[keep]
             if len(idx) < 6:
                 raise InputError("icp: fewer than 6 inlier pairs; the clouds barely overlap")
@@ -500,7 +530,34 @@ def align_pairs_global(clouds, pairs=None, init_poses=None, min_fitness=0.2, sam
         raise InputError(f"align_pairs_global: scan(s) {missing} overlap no other scan "
                          "connected to scan 0; give init_poses closer to the truth")
     before = _residual(poses, links)
+    poses = relax_poses(poses, links, iterations, cancelled)
+    after = _residual(poses, links)
+    report(progress, 1.0, "global alignment done")
+    return GlobalAlignment(poses, accepted, float(before), float(after))
+
+
+def relax_poses(poses, links, iterations=20, cancelled=None):
+    """Absolute poses that best agree with pairwise virtual correspondences.
+
+    Parameters
+    ----------
+    poses : list of (4, 4) float64
+        Starting poses (scan frame -> common frame); the first stays fixed.
+    links : list of (i, j, p, q)
+        Per pair, (M, 3) points ``p`` of scan i and their partners ``q`` in scan j's frame.
+    iterations : int
+        Gauss-Newton iterations on SE(3).
+
+    Returns
+    -------
+    list of (4, 4) float64
+        The relaxed poses, minimising ``sum |P_i p - P_j q|^2`` over every link.
+    """
+    poses = [np.asarray(P, dtype=np.float64).copy() for P in poses]
+    n = len(poses)
     free = n - 1
+    if free == 0 or not links:
+        return poses
     for _ in range(int(iterations)):
         check_cancelled(cancelled)
         H = np.zeros((6 * n, 6 * n))
@@ -523,6 +580,7 @@ def align_pairs_global(clouds, pairs=None, init_poses=None, min_fitness=0.2, sam
                 g[blocks[u]] += Jtr[6 * u:6 * u + 6]
                 for v in range(2):
                     H[blocks[u], blocks[v]] += JtJ[6 * u:6 * u + 6, 6 * v:6 * v + 6]
+        # scans with no link keep their pose (a tiny damping keeps the system regular)
         Hf = H[6:, 6:] + np.eye(6 * free) * 1e-12 * max(np.trace(H) / max(6 * free, 1), 1e-300)
         dx = -np.linalg.solve(Hf, g[6:])
         step = 0.0
@@ -532,6 +590,4 @@ def align_pairs_global(clouds, pairs=None, init_poses=None, min_fitness=0.2, sam
             step = max(step, np.abs(dx[6 * (k - 1):6 * k]).max())
         if step < 1e-12:
             break
-    after = _residual(poses, links)
-    report(progress, 1.0, "global alignment done")
-    return GlobalAlignment(poses, accepted, float(before), float(after))
+    return poses

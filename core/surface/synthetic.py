@@ -166,3 +166,91 @@ def box_depth(camera, half=(0.3, 0.3, 0.3), center=(0.0, 0.0, 0.0)):
     hit = (tmax >= tmin) & (tmin > 0)
     s = np.where(hit, tmin, np.nan)
     return s.reshape(camera.height, camera.width).astype(np.float32)
+
+
+def knot_points(n, scale=0.5, tube=0.12, center=(0.0, 0.0, 0.0), seed=0):
+    """Oriented samples of a thin tube knotted on itself (a trefoil knot of varying girth).
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    scale : float
+        Size of the knot (metres; the centre line spans about ``6 * scale / 3``).
+    tube : float
+        Tube radius as a share of ``scale``.
+
+    Returns
+    -------
+    points, normals : (n, 3) float64
+    """
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 2 * np.pi, 4097)
+
+    def curve(t):
+        return np.stack([np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t),
+                         -np.sin(3 * t)], axis=1) * (scale / 3.0)
+
+    c = curve(t)
+    seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    u = rng.uniform(0.0, arc[-1], n)
+    tu = np.interp(u, arc, t)
+    x = curve(tu)
+    tan = curve(tu + 1e-5) - curve(tu - 1e-5)
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    ref = np.where(np.abs(tan[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    a = np.cross(tan, ref)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(tan, a)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    nrm = np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b
+    # the radius swells and thins along the knot so that none of the trefoil's rotational
+    # symmetries (120 deg about z, 180 deg about y) maps the surface onto itself: a scan then
+    # has one true pose. Slow variation, so the surface normal stays close to the radial one.
+    radius = tube * scale * (1.0 + 0.3 * np.cos(tu) + 0.2 * np.sin(2.0 * tu))
+    pts = x + radius[:, None] * nrm + np.asarray(center, dtype=np.float64)
+    # the surface normal tilts against the tangent by the slope of the radius along the arc
+    speed = np.linalg.norm(curve(tu + 1e-5) - curve(tu - 1e-5), axis=1) / 2e-5
+    slope = tube * scale * (-0.3 * np.sin(tu) + 0.4 * np.cos(2.0 * tu)) / speed
+    nrm = nrm - slope[:, None] * tan
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return pts, nrm
+
+
+def visible_scan(points, normals, view_dir, pixel, min_cos=0.15):
+    """Indices of the samples an orthographic scanner looking along ``-view_dir`` sees: facing
+    it and not hidden behind other samples (a z-buffer of ``pixel``-sized cells, metres)."""
+    v = np.asarray(view_dir, dtype=np.float64)
+    v = v / np.linalg.norm(v)
+    ref = np.array([0.0, 0.0, 1.0]) if abs(v[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(v, ref)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(v, e1)
+    facing = np.flatnonzero(normals @ v > min_cos)
+    p = points[facing]
+    cell = np.floor(np.stack([p @ e1, p @ e2], axis=1) / pixel).astype(np.int64)
+    cell -= cell.min(axis=0)
+    key = cell[:, 0] * (cell[:, 1].max() + 1) + cell[:, 1]
+    height = p @ v  # toward the scanner
+    top = np.full(key.max() + 1, -np.inf)
+    np.maximum.at(top, key, height)
+    return facing[height >= top[key] - 2.0 * pixel]
+
+
+def partial_scans(points, normals, directions, pixel, noise=0.0, seed=0):
+    """Partial scans of an oriented sample set from several directions, each resampled
+    independently (a random half of the visible samples) with Gaussian noise.
+
+    Returns
+    -------
+    list of (points, normals) in the world frame
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for d in directions:
+        idx = visible_scan(points, normals, d, pixel)
+        idx = idx[rng.uniform(size=len(idx)) < 0.5]
+        p = points[idx] + (rng.normal(scale=noise, size=(len(idx), 3)) if noise > 0 else 0.0)
+        out.append((p, normals[idx].copy()))
+    return out
