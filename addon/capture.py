@@ -13,9 +13,7 @@ capture leaves nothing.
 import contextlib
 import ctypes
 import os
-import shutil
 import sys
-import tempfile
 import time
 
 import bpy
@@ -24,10 +22,11 @@ from mathutils import Color, Euler, Matrix, Quaternion, Vector
 
 from ..core.capture import CaptureWriter
 from ..core.errors import FileFormatError, InputError
+from ..core.io.atomic import remove_scratch_folder, scratch_folder
 from ..core.progress import check_cancelled, report
 from . import compat, preferences, rigs
 from .convert import camera_from_blender, light_to_dict
-from .signals import defer_sigint
+from .signals import deferred
 
 #: Points sampled on the true surface for accuracy / completeness metrics.
 SURFACE_POINTS = 100_000
@@ -157,7 +156,7 @@ def blender_log_hidden():
 
 def _render(scene, path):
     scene.render.filepath = path
-    with defer_sigint(), blender_log_hidden():
+    with deferred("render"), blender_log_hidden():
         bpy.ops.render.render(write_still=True, scene=scene.name)
     if not os.path.isfile(path):
         raise FileFormatError(f"Cycles did not write {path}")
@@ -320,9 +319,10 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
                                            ground_truth=gt_names), meta=meta)
     total = len(frames) + len(gt_names)
     state = SceneState()
-    tmpdir = tempfile.mkdtemp(prefix="scanlab-render-")
+    tmpdir = None
     t0 = time.perf_counter()
     try:
+        tmpdir = scratch_folder("scanlab-render")
         with writer as w:
             _setup_common(scene, state, settings)
             bpy.context.view_layer.update()
@@ -383,7 +383,7 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
     finally:
         state.restore()
         bpy.context.view_layer.update()
-        shutil.rmtree(tmpdir, ignore_errors=True)
+        remove_scratch_folder(tmpdir)
     return writer.folder
 
 

@@ -1,5 +1,5 @@
 """Signal handling around blocking Blender calls: see :mod:`scanlab.core.signals` (bpy-free, so
 the atomic writers in ``core`` share it)."""
 
-from ..core.signals import (STOP_SIGNALS, defer_sigint, deferred, interrupting_signals,  # noqa: F401
-                            interruption_point)
+from ..core.signals import (STOP_SIGNALS, arm_import_interruption, defer_sigint,  # noqa: F401
+                            deferred, interrupting_signals, interruption_point)

@@ -12,8 +12,9 @@ instead and raises KeyboardInterrupt once the call has returned, where the calle
 so a run stopped by ``kill``, a closed terminal or a batch scheduler cleans up the same way.
 
 :func:`interruption_point` is the test hook: with ``SCANLAB_TEST_INTERRUPT_AT=STAGE`` the process
-sends itself SIGINT when it reaches the named stage, so a test covers every moment of start-up
-deterministically instead of by timing.
+sends itself SIGINT (or ``SCANLAB_TEST_INTERRUPT_SIGNAL``) when it reaches the named stage, and
+with ``import:MODULE`` when that module starts to import (:func:`arm_import_interruption`), so a
+test covers every moment of start-up deterministically instead of by timing.
 
 This module never imports bpy (core); ``addon.signals`` is the same for the Blender side.
 """
@@ -95,6 +96,42 @@ def deferred(stage):
 
 
 def interruption_point(stage):
-    """Send this process SIGINT at ``stage`` when ``SCANLAB_TEST_INTERRUPT_AT`` names it (tests)."""
+    """Send this process a stop signal at ``stage`` when ``SCANLAB_TEST_INTERRUPT_AT`` names it
+    (tests). ``SCANLAB_TEST_INTERRUPT_SIGNAL`` picks the signal (``SIGINT``, the default,
+    ``SIGTERM`` or ``SIGHUP``)."""
     if os.environ.get("SCANLAB_TEST_INTERRUPT_AT") == stage:
-        os.kill(os.getpid(), signal.SIGINT)
+        _send_test_signal()
+
+
+def _send_test_signal():
+    name = os.environ.get("SCANLAB_TEST_INTERRUPT_SIGNAL", "SIGINT")
+    sig = getattr(signal, name, None)
+    if sig not in STOP_SIGNALS:
+        sig = signal.SIGINT
+    os.kill(os.getpid(), sig)
+
+
+class _InterruptOnImport:
+    """A ``sys.meta_path`` finder that sends the test signal when the module ``name`` starts to
+    import (it finds nothing itself: the import goes on as usual, with the signal pending)."""
+
+    def __init__(self, name):
+        self.name = name
+        self.fired = False
+
+    def find_spec(self, fullname, path=None, target=None):
+        if not self.fired and fullname == self.name:
+            self.fired = True
+            _send_test_signal()
+        return None
+
+
+def arm_import_interruption():
+    """With ``SCANLAB_TEST_INTERRUPT_AT=import:MODULE``, send the test signal when ``MODULE``
+    starts to import: a signal arriving *inside* a C extension's initialisation (``import
+    bpy`` runs Blender's start-up scripts, each one an import), at a moment a test chooses."""
+    import sys
+    at = os.environ.get("SCANLAB_TEST_INTERRUPT_AT", "")
+    if at.startswith("import:") and at[7:] not in sys.modules:
+        if not any(isinstance(f, _InterruptOnImport) for f in sys.meta_path):
+            sys.meta_path.insert(0, _InterruptOnImport(at[7:]))

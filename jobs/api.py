@@ -16,6 +16,7 @@ from ..core import memory, registry
 from ..core.capture import Capture
 from ..core.errors import InputError, RegistryError, ScanLabError
 from ..core.io.atomic import atomic_folder, check_output
+from ..core.signals import interruption_point
 
 __all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
 
@@ -175,8 +176,9 @@ def _start_blender():
     """Import bpy, the Blender side of ScanLab and the OpenImageIO inside bpy, with stop
     signals held: an interrupt while a C extension initialises turns into ``ImportError:
     initialization failed`` or a crash; a held one is raised as KeyboardInterrupt after it."""
-    from ..core.signals import deferred, interruption_point
+    from ..core.signals import arm_import_interruption, deferred
     interruption_point("before-blender")
+    arm_import_interruption()
     with deferred("blender-import"):
         import bpy  # noqa: F401
         from ..addon import capture, importers, scene  # noqa: F401
@@ -316,6 +318,7 @@ def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=Non
     result = m.run(cap, values, progress=progress, cancelled=cancelled)
     seconds = time.perf_counter() - t0
     files = save_result(result, folder)
+    interruption_point("result-saved")  # tests: a stop signal with files in the partial folder
     files += _save_previews(result, cap, folder)
     metrics = {"method": m.name, "rig": cap.rig, "params": values,
                "timings": {"reconstruction_s": round(seconds, 3), **(extra_timings or {})}}
@@ -523,7 +526,6 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     _start_blender()
     from ..addon.capture import capture_rig
     from ..addon.importers import import_result
-    from ..core.signals import interruption_point
     with atomic_folder(out, overwrite=overwrite, what="output folder", inputs=[obj]) as tmp:
         interruption_point("output-folder")
         t0 = time.perf_counter()

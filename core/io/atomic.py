@@ -317,12 +317,12 @@ def _alive(pid):
     return True
 
 
-def _remove_stale_partials(parent, base):
+def _remove_stale_partials(parent, base, prefix=None):
     """Remove the temporary folders of ``parent/base`` that a process of this machine left
     when it was killed or crashed (SIGKILL, a crash inside Blender): nothing cleaned them up,
     and that process no longer runs. Folders of live processes and of other machines (a
     shared batch folder) stay."""
-    prefix = f".{base}.partial-{_host()}-"
+    prefix = prefix or f".{base}.partial-{_host()}-"
     try:
         names = os.listdir(parent)
     except OSError:
@@ -331,6 +331,26 @@ def _remove_stale_partials(parent, base):
         pid = name[len(prefix):].split("-", 1)[0] if name.startswith(prefix) else ""
         if pid.isdigit() and not _alive(int(pid)):
             shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
+
+
+def scratch_folder(prefix):
+    """A new private folder ``TMPDIR/PREFIX-HOST-PID-XXXXXXXX`` for intermediate files (Cycles'
+    EXR renders); the caller removes it with :func:`remove_scratch_folder`.
+
+    Folders of the same prefix left by processes of this machine that no longer run (SIGKILL,
+    a crash inside Blender, where no clean-up runs) are removed first, so they do not pile up.
+    """
+    base = tempfile.gettempdir()
+    _remove_stale_partials(base, None, prefix=f"{prefix}-{_host()}-")
+    with defer_sigint():  # the folder exists only once its name is known to the caller
+        return tempfile.mkdtemp(prefix=f"{prefix}-{_owner_tag()}-", dir=base)
+
+
+def remove_scratch_folder(folder):
+    """Remove a :func:`scratch_folder` (``None``: nothing), even while a stop signal arrives."""
+    if folder:
+        with defer_sigint():
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def safe_join(root, relative, what="path"):

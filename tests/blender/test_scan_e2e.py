@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -73,20 +72,58 @@ def test_result_is_object_only(scan_dir):
     assert inside.mean() > 0.99
 
 
-def test_ctrl_c_leaves_no_partial_output(tmp_path):
-    out = tmp_path / "interrupted"
-    proc = subprocess.Popen(SCANLAB + ["scan", "demo", "--rig", "stereo", "--method", "ssd",
-                                       "--resolution", "200", "150", "--samples", "64",
-                                       "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait until the capture has started (a partial folder exists), then interrupt
-    deadline = time.time() + 300
-    while time.time() < deadline and not any(p.name.startswith(".interrupted")
-                                             for p in tmp_path.iterdir()):
-        time.sleep(0.2)
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode != 0
-    assert "Traceback" not in err
-    assert os.listdir(tmp_path) == [], os.listdir(tmp_path)
+#: Every moment of a scan's start-up and its first render, in order: plain Python before bpy;
+#: inside ``import bpy`` (its start-up scripts: the UI, Cycles, the glTF add-on), OpenImageIO;
+#: the output folder's creation, the scene reset, the object load (an OBJ file: the built-in
+#: ``demo`` is not loaded by an importer), a render. Without the held
+#: signals, "import:bl_ui" crashed Blender (exit 139) and "import:cycles.engine" lost Cycles
+#: (a TypeError traceback), both leaving a blender_* folder in the temporary directory.
+STAGES = ["before-blender", "import:bl_ui", "import:cycles.engine",
+          "import:io_scene_gltf2.blender", "import:OpenImageIO", "blender-started",
+          "output-folder", "reset-scene", "load-object", "render"]
+
+#: A unit cube as an OBJ file (the input of the "load-object" stage).
+CUBE_OBJ = "".join(f"v {x} {y} {z}\n" for x in (0, 1) for y in (0, 1) for z in (0, 1)) + \
+    "f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n"
+
+
+def _interrupted_scan(tmp_path, stage, sig="SIGINT"):
+    out = tmp_path / "work" / "interrupted"
+    out.parent.mkdir()
+    tmp = tmp_path / "tmp"  # the run's temporary directory: scanlab-render-*, blender_*
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp), SCANLAB_TEST_INTERRUPT_AT=stage,
+               SCANLAB_TEST_INTERRUPT_SIGNAL=sig)
+    obj = "demo"
+    if stage == "load-object":
+        obj = tmp_path / "in" / "cube.obj"
+        obj.parent.mkdir()
+        obj.write_text(CUBE_OBJ)
+    proc = subprocess.run(SCANLAB + ["scan", str(obj), "--rig", "stereo", "--method", "ssd",
+                                     "--resolution", "64", "48", "--samples", "1",
+                                     "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 128 + int(getattr(signal, sig)), (proc.returncode,
+                                                                proc.stderr[-3000:])
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == f"scanlab: interrupted; no partial output was left ({sig})", proc.stderr
+    assert os.listdir(out.parent) == [], os.listdir(out.parent)
+    assert os.listdir(tmp) == [], os.listdir(tmp)
+    if stage == "load-object":
+        assert obj.read_text() == CUBE_OBJ
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_ctrl_c_leaves_no_partial_output(tmp_path, stage):
+    """A Ctrl-C at each stage (sent by the process itself when it gets there, so no timing
+    luck): exit 130, one line, no traceback, nothing next to the output or in the temp dir.
+    A stage the scan never reaches would let it finish with 0 and fail the test."""
+    _interrupted_scan(tmp_path, stage)
+
+
+@pytest.mark.parametrize("stage, sig", [("render", "SIGTERM"), ("render", "SIGHUP"),
+                                        ("import:bl_ui", "SIGTERM")])
+def test_sigterm_and_sighup_clean_up_as_ctrl_c(tmp_path, stage, sig):
+    """kill, a closed terminal: the same clean-up as Ctrl-C, exit 128 + the signal number."""
+    _interrupted_scan(tmp_path, stage, sig)

@@ -205,3 +205,50 @@ def test_a_full_disk_while_writing_a_file(work, code_, monkeypatch):
     with pytest.raises(OutputError, match=str(target)):
         atomic_write_bytes(target, b"data")
     assert tree(work) == before
+
+
+# --- stop signals -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_a_stop_signal_during_a_reconstruction_leaves_nothing(work, sig):
+    """The process signals itself once the result files are in the partial folder (no timing):
+    exit 128 + the signal, one line, nothing beside the output, the capture unchanged. Before,
+    SIGTERM / SIGHUP killed the process and left ``.out.partial-*``."""
+    import signal
+    import subprocess
+    import sys
+    before = tree(work)
+    out = work / "cwd" / "out"
+    env = dict(os.environ, SCANLAB_TEST_INTERRUPT_AT="result-saved",
+               SCANLAB_TEST_INTERRUPT_SIGNAL=sig)
+    proc = subprocess.run([sys.executable, "-m", "scanlab.jobs.cli", "reconstruct",
+                           str(work / "data" / "cap"), "--method", "ssd", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 128 + int(getattr(signal, sig)), proc.stderr[-2000:]
+    assert proc.stderr.strip().splitlines()[-1] == \
+        f"scanlab: interrupted; no partial output was left ({sig})", proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert tree(work) == before
+
+
+def test_scratch_folders_of_dead_processes_are_removed(tmp_path, monkeypatch):
+    """A run killed by SIGKILL cannot clean up its render folder; the next one removes it (only
+    folders of this machine's processes that no longer run: a live one's stays)."""
+    import subprocess
+    import sys
+    import tempfile
+    from scanlab.core.io.atomic import _host, remove_scratch_folder, scratch_folder
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f"scanlab-render-{_host()}-{dead}-abcd1234"
+    live = tmp_path / f"scanlab-render-{_host()}-{os.getpid()}-efgh5678"
+    other = tmp_path / f"scanlab-render-otherhost-{dead}-ijkl9012"
+    for d in (stale, live, other):
+        (d / "frame0000.exr").parent.mkdir()
+        (d / "frame0000.exr").write_bytes(b"x")
+    new = scratch_folder("scanlab-render")
+    assert os.path.dirname(new) == str(tmp_path)
+    assert not stale.exists() and live.exists() and other.exists()
+    remove_scratch_folder(new)
+    assert sorted(os.listdir(tmp_path)) == sorted([live.name, other.name])
