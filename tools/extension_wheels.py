@@ -167,6 +167,8 @@ def main(argv=None):
     for name in names:
         shutil.copy2(cache / name, staging / "wheels" / name)
     write_manifest(staging, names, args.platform)
+    # Blender's own check of the manifest, the wheel list and the platforms
+    subprocess.run([sys.executable, args.blender_ext, "validate", str(staging)], check=True)
     os.makedirs(args.out, exist_ok=True)
     subprocess.run([sys.executable, args.blender_ext, "build", "--source-dir", str(staging),
                     "--output-dir", args.out, "--split-platforms"], check=True)
