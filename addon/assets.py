@@ -15,8 +15,21 @@ import numpy as np
 from ..core.errors import InputError
 from .materials import node_material
 
+#: The zoo: procedural objects unlike the demo, each probing one weakness of the methods
+#: (``scanlab scan knot ...``; the defaults bench runs every one). Name -> what it probes.
+ZOO = {
+    "knot": "thin parts: a trefoil tube 0.08 m thick, knotted on itself (self-occlusion)",
+    "deep_cup": "a deep concavity: a cup twice as deep as it is wide",
+    "pebble": "a smooth, low-texture surface (faint, coarse albedo variation only)",
+    "pretzel": "high genus: three fused rings (genus 3)",
+    "gem": "sharp creases: a faceted gem with flat faces",
+    "tiny": "a very small object (3 cm) far from the origin (40, 25, 3) m",
+    "huge": "a very large object (40 m) far from the origin (-500, 300, 20) m",
+    "glossy": "mostly glossy: a bumpy blob, glossy GGX lobe over a dark textured diffuse",
+}
+
 #: Names accepted by :func:`build_asset` (and by ``load_object`` / the command line).
-ASSETS = ("demo", "sphere", "cup", "suzanne")
+ASSETS = ("demo", "sphere", "cup", "suzanne") + tuple(ZOO)
 
 #: ``pass_index`` of the scanned object; the capture's object mask selects it.
 OBJECT_PASS_INDEX = 1
@@ -234,6 +247,178 @@ def _ground(size=8.0):
     return obj
 
 
+# --- the zoo ---------------------------------------------------------------------------------
+def _tube(curve, radius, around=16):
+    """Vertices and quads of a closed tube of ``radius`` around a closed (N, 3) curve, with
+    parallel-transported frames (no twist jumps) closed by spreading the residual twist."""
+    c = np.asarray(curve, np.float64)
+    n = len(c)
+    tang = np.roll(c, -1, 0) - np.roll(c, 1, 0)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    normal = np.cross(tang[0], [0.0, 0.0, 1.0])
+    if np.linalg.norm(normal) < 1e-6:
+        normal = np.cross(tang[0], [0.0, 1.0, 0.0])
+    normal /= np.linalg.norm(normal)
+    normals = np.empty_like(c)
+    for i in range(n):  # n ~ 300: transport along the curve, not a per-pixel loop
+        normal = normal - tang[i] * (normal @ tang[i])
+        normal /= np.linalg.norm(normal)
+        normals[i] = normal
+    # residual twist between the last and first frame, spread evenly along the tube
+    last = normals[-1] - tang[0] * (normals[-1] @ tang[0])
+    last /= np.linalg.norm(last)
+    twist = math.atan2(np.cross(last, normals[0]) @ tang[0], last @ normals[0])
+    phase = np.linspace(0.0, twist, n, endpoint=False)
+    binorm = np.cross(tang, normals)
+    ang = np.arange(around) * (2 * math.pi / around)
+    a = ang[None, :] + phase[:, None]
+    verts = c[:, None, :] + radius * (np.cos(a)[..., None] * normals[:, None, :] +
+                                      np.sin(a)[..., None] * binorm[:, None, :])
+    idx = np.arange(n * around).reshape(n, around)
+    nxt_i, nxt_j = np.roll(idx, -1, 0), np.roll(idx, -1, 1)
+    # wound so that the normals point out of the tube
+    quads = np.stack([idx, nxt_j, np.roll(nxt_i, -1, 1), nxt_i], -1).reshape(-1, 4)
+    return verts.reshape(-1, 3), quads
+
+
+def _knot():
+    t = np.linspace(0.0, 2 * math.pi, 360, endpoint=False)
+    curve = np.stack([np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t),
+                      -np.sin(3 * t)], 1) * 0.17
+    verts, quads = _tube(curve, 0.04, 16)
+    obj = _mesh_object("Knot", verts, quads)
+    obj.location = (0.0, 0.0, 0.6)
+    return obj
+
+
+def _deep_cup():
+    """A cup 0.9 m deep inside and 0.5 m wide: what one ring cannot see into."""
+    r_out, r_in, h, floor = 0.26, 0.23, 1.0, 0.1
+    n = 16
+    profile = [(0.0, 0.0)] + [(r_out * s, 0.0) for s in np.linspace(0.3, 1, 4)]
+    profile += [(r_out, h * s) for s in np.linspace(0.05, 1, n)]
+    profile += [((r_in + r_out) / 2, h + 0.015)]
+    profile += [(r_in, floor + (h - floor) * s) for s in np.linspace(1, 0.05, n)]
+    profile += [(r_in * s, floor) for s in np.linspace(0.8, 0.2, 4)] + [(0.0, floor)]
+    verts, faces = _lathe(profile, 64)
+    return _mesh_object("Deep Cup", verts, faces)
+
+
+def _blob(name, radius, bumps, seed, segments=(96, 48)):
+    """A star-shaped blob: a UV sphere whose radius varies by smooth sines (``bumps`` relative
+    amplitude), centred at the origin in object space."""
+    u, v = segments
+    theta = np.linspace(0.0, math.pi, v + 1)[1:-1]
+    phi = np.arange(u) * (2 * math.pi / u)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    rng = np.random.default_rng(seed)
+    r = np.ones(th.shape)
+    for _ in range(4):
+        k = rng.normal(size=3)
+        k *= rng.uniform(2.0, 4.0) / np.linalg.norm(k)
+        r += bumps / 4 * np.sin(d @ k + rng.uniform(0, 2 * math.pi))
+    verts = (d * (radius * r)[..., None]).reshape(-1, 3)
+    verts = np.vstack([verts, [[0, 0, radius * r[0].mean()], [0, 0, -radius * r[-1].mean()]]])
+    idx = np.arange((v - 1) * u).reshape(v - 1, u)
+    nxt = np.roll(idx, -1, 1)
+    faces = [np.stack([idx[:-1], idx[1:], nxt[1:]], -1).reshape(-1, 3),
+             np.stack([idx[:-1], nxt[1:], nxt[:-1]], -1).reshape(-1, 3),
+             np.stack([np.full(u, len(verts) - 2), nxt[0], idx[0]], -1),
+             np.stack([np.full(u, len(verts) - 1), idx[-1], nxt[-1]], -1)]
+    return _mesh_object(name, verts, np.concatenate(faces))
+
+
+def _pebble():
+    obj = _blob("Pebble", 0.5, 0.08, seed=11)
+    obj.scale = (1.0, 0.8, 0.6)
+    obj.location = (0.0, 0.0, 0.3)
+    return obj
+
+
+def _pretzel():
+    """Three fused tori in a row (genus 3), from an implicit surface by marching cubes."""
+    from skimage.measure import marching_cubes
+    n = 112
+    xs = np.linspace(-1.0, 1.0, n)
+    ys = np.linspace(-0.45, 0.45, int(n * 0.45))
+    zs = np.linspace(-0.2, 0.2, int(n * 0.2))
+    X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
+    sdf = np.full(X.shape, np.inf)
+    for cx in (-0.56, 0.0, 0.56):  # smooth union of three tori (R 0.3, r 0.09)
+        d = np.hypot(np.hypot(X - cx, Y) - 0.3, Z) - 0.09
+        h = np.clip(0.5 + 0.5 * (sdf - d) / 0.05, 0, 1)
+        sdf = np.where(np.isinf(sdf), d, sdf * (1 - h) + d * h - 0.05 * h * (1 - h))
+    step = np.array([xs[1] - xs[0], ys[1] - ys[0], zs[1] - zs[0]])
+    verts, faces, _, _ = marching_cubes(sdf, 0.0, spacing=tuple(step))
+    verts += [xs[0], ys[0], zs[0]]
+    obj = _mesh_object("Pretzel", verts, faces[:, ::-1])
+    obj.rotation_euler = (math.radians(70.0), 0.0, 0.0)  # stands up, facing the rigs
+    obj.location = (0.0, 0.0, 0.45)
+    return obj
+
+
+def _gem():
+    """A faceted gem: 8 flat sides, table, crown and pavilion meeting in sharp edges."""
+    profile = [(0.0, 0.0), (0.5, 0.45), (0.5, 0.55), (0.3, 0.75), (0.0, 0.75)]
+    verts, faces = _lathe(profile, 8)
+    return _mesh_object("Gem", verts, faces, smooth=False)
+
+
+def _tiny():
+    obj = _blob("Tiny", 0.5, 0.25, seed=5)
+    obj.scale = (0.03, 0.03, 0.03)  # object space stays 1 m across: the texture scales with it
+    obj.location = (40.0, 25.0, 3.0)
+    return obj
+
+
+def _huge():
+    obj = _blob("Huge", 0.5, 0.25, seed=7)
+    obj.scale = (40.0, 40.0, 40.0)
+    obj.location = (-500.0, 300.0, 20.0)
+    return obj
+
+
+def _glossy():
+    obj = _blob("Glossy", 0.5, 0.2, seed=3)
+    obj.location = (0.0, 0.0, 0.55)
+    return obj
+
+
+def glossy_noise_material(name, roughness=0.15):
+    """Mostly glossy: a GGX Glossy BSDF (white, ``roughness``) added to a dark noise-textured
+    Diffuse BSDF (albedo 0.03 .. 0.25), so stereo still finds texture under the highlights."""
+    mat, created = node_material(name)
+    if not created:
+        return mat
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    diffuse = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    noise = nt.nodes.new("ShaderNodeTexNoise")
+    noise.noise_dimensions = "4D"
+    noise.inputs["Scale"].default_value = 20.0
+    noise.inputs["W"].default_value = 2.0
+    noise.inputs["Detail"].default_value = 2.0
+    coord = nt.nodes.new("ShaderNodeTexCoord")
+    nt.links.new(coord.outputs["Object"], noise.inputs["Vector"])
+    ramp = nt.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position = 0.42
+    ramp.color_ramp.elements[0].color = (0.03, 0.025, 0.02, 1.0)
+    ramp.color_ramp.elements[1].position = 0.58
+    ramp.color_ramp.elements[1].color = (0.25, 0.2, 0.15, 1.0)
+    nt.links.new(noise.outputs["Fac"], ramp.inputs["Fac"])
+    nt.links.new(ramp.outputs["Color"], diffuse.inputs["Color"])
+    gloss = nt.nodes.new("ShaderNodeBsdfGlossy")
+    gloss.distribution = "GGX"  # reciprocal (Helmholtz)
+    gloss.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
+    gloss.inputs["Roughness"].default_value = roughness
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(diffuse.outputs[0], add.inputs[0])
+    nt.links.new(gloss.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], out.inputs["Surface"])
+    return mat
+
+
 def build_asset(name):
     """Build the built-in asset ``name`` into the current scene.
 
@@ -242,19 +427,27 @@ def build_asset(name):
     name : str
         One of :data:`ASSETS`: ``demo`` (subdivided Suzanne on a textured ground plane),
         ``sphere`` (radius 0.5 m), ``cup`` (with a concavity, for carving; a multi-hue
-        noise texture), ``suzanne``.
+        noise texture), ``suzanne``, or one of the zoo (:data:`ZOO`: what each probes).
 
     Returns
     -------
     bpy.types.Object
         The object to scan (``pass_index`` = :data:`OBJECT_PASS_INDEX`).
     """
-    builders = {"demo": _suzanne, "sphere": _sphere, "cup": _cup, "suzanne": _suzanne}
+    builders = {"demo": _suzanne, "sphere": _sphere, "cup": _cup, "suzanne": _suzanne,
+                "knot": _knot, "deep_cup": _deep_cup, "pebble": _pebble, "pretzel": _pretzel,
+                "gem": _gem, "tiny": _tiny, "huge": _huge, "glossy": _glossy}
     if name not in builders:
         raise InputError(f"unknown asset {name!r}; assets are {', '.join(ASSETS)}")
     obj = builders[name]()
-    if name == "cup":  # photo-consistency carving needs hue variation resolved by the pixels
+    if name in ("cup", "deep_cup"):  # photo-consistency needs hue variation the pixels resolve
         obj.data.materials.append(color_noise_material("ScanLab Colour Noise"))
+    elif name == "pebble":  # faint and coarse: what window matching has little to hold on to
+        obj.data.materials.append(noise_material("ScanLab Faint", scale=3.0, seed=4.0,
+                                                 base=(0.6, 0.58, 0.55),
+                                                 dark=(0.54, 0.52, 0.5), detail=0.0))
+    elif name == "glossy":
+        obj.data.materials.append(glossy_noise_material("ScanLab Glossy"))
     else:
         obj.data.materials.append(noise_material("ScanLab Texture", scale=20.0, seed=1.0))
     obj.pass_index = OBJECT_PASS_INDEX

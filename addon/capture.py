@@ -287,12 +287,13 @@ def _ground_truth(layers, pass_index):
 
 
 # --- capture ----------------------------------------------------------------------------------
-def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"):
+def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr", meta=None):
     """Generator form of :func:`capture_rig`: yields ``(fraction, message)`` before each render,
     returns the capture folder (``StopIteration.value``). Closing it midway cancels cleanly.
 
     The object's bounds and surface samples are taken in its rest position (before any frame's
-    ``object_matrix``)."""
+    ``object_matrix``). ``meta`` (dict) is added to capture.json's ``meta`` (e.g. the coverage
+    predicted for the methods and what the rig was fitted with)."""
     scene = bpy.context.scene
     kind = rigs.rig_kind(root)
     if root.name not in scene.objects:
@@ -313,7 +314,7 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
     meta = {"source": "blender", "blender": bpy.app.version_string, "renderer": "CYCLES",
             "device": "CPU", "samples": int(settings.get("samples", 16)), "denoising": False,
             "ground_truth_samples": 1, "ground_truth_filter_width": 0.01,
-            "scene": scene.name, "rig_object": root.name}
+            "scene": scene.name, "rig_object": root.name, **(meta or {})}
     writer = CaptureWriter(out, rig=kind, overwrite=overwrite, image_format=image_format,
                            rig_params=dict(settings, **rigs.rig_derived(root),
                                            ground_truth=gt_names), meta=meta)
@@ -387,7 +388,7 @@ def capture_steps(root, out, overwrite=False, cancelled=None, image_format="exr"
     return writer.folder
 
 
-def capture_rig(root, out, overwrite=False, progress=None, cancelled=None):
+def capture_rig(root, out, overwrite=False, progress=None, cancelled=None, meta=None):
     """Render every frame of the rig at ``root`` into the capture folder ``out``.
 
     Parameters
@@ -403,13 +404,15 @@ def capture_rig(root, out, overwrite=False, progress=None, cancelled=None):
     cancelled : callable() -> bool, optional
         Polled between renders; True stops with :class:`~scanlab.core.errors.CancelledError`
         and leaves no folder.
+    meta : dict, optional
+        Added to capture.json's ``meta``.
 
     Returns
     -------
     str
         The absolute path of the capture folder.
     """
-    steps = capture_steps(root, out, overwrite=overwrite, cancelled=cancelled)
+    steps = capture_steps(root, out, overwrite=overwrite, cancelled=cancelled, meta=meta)
     try:
         while True:
             fraction, message = next(steps)

@@ -136,6 +136,8 @@ class Method:
 
 _METHODS = {}
 _RIGS = {}
+_NEEDS = {}
+_COVERAGE = {}
 _loaded = False
 
 
@@ -153,6 +155,110 @@ def register(method):
 def register_rig(kind, summary, params=()):
     """Declare a rig kind (its settings as :class:`Param`) so the CLI and panel can list it."""
     _RIGS[kind] = {"kind": kind, "summary": summary, "params": tuple(params)}
+
+
+def register_needs(method, rig, settings=None, why="", coverage=None, limit=""):
+    """Declare what ``method`` needs of a ``rig`` that captures for it (``core/rigs.py``);
+    a second declaration for the same pair adds to the first.
+
+    Parameters
+    ----------
+    settings : dict, optional
+        Rig setting -> value the capture should use; a value ``(">=", x)`` asks for at least
+        ``x`` (a count or a resolution that may be higher).
+    why : str
+        One line printed with the choice ("reference spheres calibrate the lights").
+    coverage : dict, optional
+        The method's coverage rule on this rig, over the rig's default (:func:`coverage_rule`).
+    limit : str, optional
+        A quality number the plain command does not reach at a reasonable cost, and why;
+        printed when the method runs.
+    """
+    need = _NEEDS.setdefault((method, rig), {"settings": {}, "why": "", "coverage": {},
+                                             "limit": ""})
+    need["settings"].update(settings or {})
+    need["coverage"].update(coverage or {})
+    need["why"] = why or need["why"]
+    need["limit"] = limit or need["limit"]
+
+
+def register_coverage(rig, rule):
+    """How the viewpoints of ``rig`` decide what its methods recover (``core/coverage.py``):
+    ``min_views``, ``reference``, ``min_emitters``, ``max_angle_deg``, ``silhouette``,
+    ``from_hull``, ``tolerance``; a method's :func:`register_needs` ``coverage`` refines it."""
+    _COVERAGE[rig] = dict(rule)
+
+
+def capture_needs(method, rig):
+    """What ``method`` (a name) needs of ``rig``: ``settings``, ``why``, ``coverage`` and
+    ``limit`` (empty when it needs nothing beyond the rig's defaults)."""
+    _ensure_loaded()
+    return _NEEDS.get((method, rig), {"settings": {}, "why": "", "coverage": {}, "limit": ""})
+
+
+def coverage_rule(method, rig, params=None):
+    """The coverage rule of ``method`` on ``rig`` (``core/coverage.py``).
+
+    The rig's rule, the method's declared one over it; a value given as a string names one of
+    the method's parameters, read from ``params`` (resolved; default: the defaults).
+
+    Returns
+    -------
+    dict
+        ``min_views``, ``reference``, ``min_emitters``, ``max_angle_deg``, ``silhouette``,
+        ``from_hull``, ``tolerance``.
+    """
+    _ensure_loaded()
+    rule = {"min_views": 1, "reference": False, "min_emitters": 0, "max_angle_deg": 80.0,
+            "silhouette": False, "from_hull": False, "tolerance": 0.01}
+    rule.update(_COVERAGE.get(rig, {}))
+    rule.update(capture_needs(method, rig)["coverage"])
+    values = get(method).resolve() if params is None else params
+    for key, v in list(rule.items()):
+        if isinstance(v, str):
+            rule[key] = values[v]
+    return rule
+
+
+def fit_rig(method, kind, by_hand):
+    """The rig settings a capture for ``method`` uses, and what was chosen for it.
+
+    Parameters
+    ----------
+    method : str
+    kind : str
+        The rig kind.
+    by_hand : dict
+        Settings the user set (checked values): they are kept whatever the method needs.
+
+    Returns
+    -------
+    settings : dict
+        ``by_hand`` with the method's needs added where the user set nothing.
+    chosen : dict
+        The settings added for the method (setting -> value).
+    warnings : list of str
+        One line per setting set by hand that does not give the method what it needs.
+    """
+    need = capture_needs(method, kind)
+    params = {p.name: p for p in rig(kind)["params"]}
+    settings, chosen, warnings = dict(by_hand), {}, []
+    for name, want in need["settings"].items():
+        at_least = isinstance(want, tuple) and want[:1] == (">=",)
+        value = want[1] if at_least else want
+        if name in by_hand:
+            have = by_hand[name]
+            ok = have >= value if at_least else have == value
+            if not ok:
+                warnings.append(f"rig {kind}: {name}={have} was set by hand, kept; {method} "
+                                f"needs {name}{'>=' if at_least else '='}{value}"
+                                f"{' (' + need['why'] + ')' if need['why'] else ''}")
+            continue
+        default = params[name].default
+        if (at_least and default >= value) or (not at_least and default == value):
+            continue
+        settings[name] = chosen[name] = value
+    return settings, chosen, warnings
 
 
 def _ensure_loaded():

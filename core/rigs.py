@@ -3,7 +3,7 @@
 The Blender side (``addon/rigs/<kind>.py``) builds each rig from these settings.
 """
 
-from .registry import Param, register_rig
+from .registry import Param, register_coverage, register_needs, register_rig
 
 #: Settings every rig accepts.
 COMMON = (
@@ -198,3 +198,43 @@ register_rig("stereo_array", "N parallel cameras on a horizontal line with equal
     Param("baseline", float, 0.0, "distance between neighbouring cameras (metres); 0 = 1/16 "
           "of the camera distance", min=0.0, max=100.0),
 ))
+
+# --- coverage rules (core/coverage.py) ---------------------------------------------------------
+# What a method recovers of a surface point, by the viewpoints that see it unoccluded within an
+# angle of its normal. Two-view and depth-map methods need the reference camera; active methods
+# the emitter too; photometric stereo three lights; silhouettes only carve at rims.
+register_coverage("stereo", {"min_views": 2, "reference": True, "max_angle_deg": 75.0})
+register_coverage("stereo_array", {"min_views": 2, "reference": True, "max_angle_deg": 75.0})
+register_coverage("ring", {"min_views": 3, "max_angle_deg": 60.0})
+register_coverage("turntable", {"min_views": 3, "max_angle_deg": 60.0})
+register_coverage("orbit", {"min_views": 2, "max_angle_deg": 60.0})
+register_coverage("light_dome", {"min_views": 1, "reference": True, "min_emitters": 3,
+                                 "max_angle_deg": 80.0})
+register_coverage("helmholtz", {"min_views": 3, "reference": True, "max_angle_deg": 70.0})
+for _kind in ("structured_light", "laser_sheet", "shadow", "tof"):
+    register_coverage(_kind, {"min_views": 1, "reference": True, "min_emitters": 1,
+                              "max_angle_deg": 80.0})
+register_coverage("spacetime", {"min_views": 2, "reference": True, "min_emitters": 1,
+                                "max_angle_deg": 75.0})
+for _kind in ("ring", "turntable"):
+    # the visual hull comes near the surface only where a silhouette carves beside it
+    register_needs("visual_hull", _kind, coverage={"silhouette": True, "tolerance": 0.01})
+    # the photo-consistency methods carve from the visual hull (use_silhouettes)
+    register_needs("voxel_coloring", _kind, coverage={"min_views": "min_views",
+                                                      "max_angle_deg": 70.0,
+                                                      "from_hull": "use_silhouettes"})
+    # Kutulakos-Seitz needs a few consistent cameras facing the voxel (README: the cup on
+    # three rings, 66 % seen by 3 cameras within 60 deg, 57 % completeness)
+    register_needs("space_carving", _kind, coverage={"min_views": 3,
+                                                     "max_angle_deg": "max_view_angle_deg",
+                                                     "from_hull": "use_silhouettes"})
+    register_needs("pmvs", _kind, coverage={"min_views": "min_views",
+                                            "max_angle_deg": "max_angle_deg"})
+    register_needs("plane_sweep", _kind, coverage={"min_views": 2, "max_angle_deg": 60.0})
+del _kind
+
+# --- what a method needs of the rig that captures for it (registry.fit_rig) -------------------
+register_needs("example_based", "light_dome", settings={"reference_spheres": True},
+               why="the sphere of the object's material gives the examples")
+register_needs("chrome_sphere", "light_dome", settings={"reference_spheres": True},
+               why="the chrome sphere calibrates the light directions")

@@ -196,7 +196,7 @@ def _build_scene(obj, rig, object_name, settings):
 
 
 def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samples=None,
-            settings=None, overwrite=False, progress=None, cancelled=None):
+            settings=None, overwrite=False, progress=None, cancelled=None, notes=None):
     """Render a capture folder of an object with a rig fitted around it (needs ``bpy``).
 
     Parameters
@@ -212,6 +212,9 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
     samples : int, optional
     settings : dict, optional
         Rig settings (names and ranges as ``scanlab methods`` lists them).
+    notes : callable(str), optional
+        Called with lines to show before the capture: the coverage each method of the rig can
+        reach (also recorded in capture.json, ``meta["coverage"]``).
 
     Returns
     -------
@@ -227,7 +230,24 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
     _start_blender()
     from ..addon.capture import capture_rig
     _, root = _build_scene(obj, rig, object_name, values)
-    return capture_rig(root, out, overwrite=overwrite, progress=progress, cancelled=cancelled)
+    cov = _predict_coverage(root, {m.name: None for m in registry.methods(rig=rig)})
+    if notes and cov:
+        notes("coverage (share of the surface each method can recover): " + ", ".join(
+            f"{name} {c['share'] * 100:.0f} %" for name, c in cov.items()))
+    return capture_rig(root, out, overwrite=overwrite, progress=progress, cancelled=cancelled,
+                       meta={"coverage": cov})
+
+
+def _predict_coverage(root, method_params):
+    from ..addon.rigs import predict_coverage
+    return predict_coverage(root, method_params)
+
+
+def coverage_line(method, cov):
+    """One line about a method's predicted coverage (``predict_coverage`` entry)."""
+    line = (f"coverage: {method} can recover {cov['share'] * 100:.0f} % of the surface "
+            f"(the cameras see {cov['seen'] * 100:.0f} %)")
+    return line + (f"; {cov['hint']}" if cov.get("hint") else "")
 
 
 def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=False,
@@ -323,6 +343,9 @@ def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=Non
     metrics = {"method": m.name, "rig": cap.rig, "params": values,
                "timings": {"reconstruction_s": round(seconds, 3), **(extra_timings or {})}}
     metrics.update(evaluate_result(result, cap))
+    predicted = (cap.meta.get("coverage") or {}).get(m.name)
+    if predicted:
+        metrics["coverage_predicted"] = predicted
     with open(os.path.join(folder, "metrics.json"), "w", encoding="utf-8") as f:
         json.dump(metrics, f, indent=1, default=_json_default)
     files.append("metrics.json")
@@ -471,7 +494,7 @@ def evaluate_result(result, cap):
 def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=None,
          resolution=None, samples=None, overwrite=False, progress=None, cancelled=None,
          save_blend=True, fuse=None, texture=False, views=None, texture_size=1024,
-         fuse_params=None):
+         fuse_params=None, notes=None):
     """Capture an object and reconstruct it: the ``scanlab scan`` command (needs ``bpy``).
 
     Parameters
@@ -498,6 +521,12 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     fuse_params : dict, optional
         ``resolution``, ``voxel_size``, ``truncation`` (tsdf); ``depth``, ``screening``,
         ``trim`` (poisson).
+    notes : callable(str), optional
+        Called with lines to show before the capture: the rig settings chosen for the method
+        (:func:`core.registry.fit_rig`; settings given by hand are kept, with a warning when
+        they do not serve the method), its predicted coverage with a hint, and the method's
+        known limits. All are recorded in capture.json (``meta["fitted"]``,
+        ``meta["coverage"]``).
 
     Returns
     -------
@@ -519,7 +548,11 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     m.check_rig(rig)
     mparams, rparams = _split_overrides(m, rig, overrides)
     values = m.resolve(mparams)
-    settings = _rig_settings(rig, resolution, samples, rparams)
+    settings, chosen, warnings = registry.fit_rig(
+        method, rig, _rig_settings(rig, resolution, samples, rparams))
+    need = registry.capture_needs(method, rig)
+    fitted = {"method": method, "settings": chosen, "why": need["why"] if chosen else "",
+              "warnings": warnings, "limit": need["limit"]}
     _check_object_spec(obj, object_name)
     # import Blender before the output folder exists: an interrupt during bpy's start-up
     # must not leave a partial folder or a traceback
@@ -530,10 +563,14 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         interruption_point("output-folder")
         t0 = time.perf_counter()
         _, root = _build_scene(obj, rig, object_name, settings)
+        cov = _predict_coverage(root, {method: values})
+        for line in _fitted_lines(rig, fitted) + [coverage_line(method, cov[method])]:
+            if notes:
+                notes(line)
         cap_dir = os.path.join(tmp, "capture")
         head = 0.95 if options is None else 0.8 / options["views"]  # share of view 0
         capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.6 * head),
-                    cancelled=cancelled)
+                    cancelled=cancelled, meta={"fitted": fitted, "coverage": cov})
         t_capture = time.perf_counter() - t0
         cap = Capture.load(cap_dir)
         summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.6 * head, head),
@@ -555,6 +592,18 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     summary.update(out=out, capture=os.path.join(out, "capture"),
                    blend=os.path.join(out, "scene.blend") if save_blend else None)
     return summary
+
+
+def _fitted_lines(rig, fitted):
+    lines = []
+    if fitted["settings"]:
+        lines.append(f"rig {rig} fitted for {fitted['method']}: " + ", ".join(
+            f"{k}={v}" for k, v in fitted["settings"].items()) +
+            (f" ({fitted['why']})" if fitted["why"] else ""))
+    lines += [f"warning: {w}" for w in fitted["warnings"]]
+    if fitted["limit"]:
+        lines.append(f"note: {fitted['limit']}")
+    return lines
 
 
 def _save_blend(path):

@@ -56,6 +56,14 @@ class Progress:
                 self.stream.flush()
                 self.last_line, self.last_fraction = message, fraction
 
+    def note(self, line):
+        """Print ``line`` on stdout above the bar (notes before the work: coverage, the rig
+        fitted for the method, warnings)."""
+        if self.tty:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+        print(line, flush=True)
+
     def done(self):
         if self.tty:
             self.stream.write("\n")
@@ -288,7 +296,8 @@ def _cmd_scan(args, progress):
     summary = api.scan(args.object, rig=args.rig, method=args.method, out=args.out,
                        object_name=args.object_name, overrides=_parse_set(args.set),
                        resolution=args.resolution, samples=args.samples, overwrite=args.force,
-                       progress=progress, **_fuse_options(args))
+                       progress=progress, notes=getattr(progress, "note", print),
+                       **_fuse_options(args))
     _print_summary(summary)
     return 0
 
@@ -297,7 +306,8 @@ def _cmd_capture(args, progress):
     from . import api
     path = api.capture(args.object, rig=args.rig, out=args.out, object_name=args.object_name,
                        resolution=args.resolution, samples=args.samples,
-                       settings=_parse_set(args.set), overwrite=args.force, progress=progress)
+                       settings=_parse_set(args.set), overwrite=args.force, progress=progress,
+                       notes=getattr(progress, "note", print))
     print(f"capture written to {path}")
     return 0
 

@@ -435,3 +435,108 @@ def fit_distance(radius, half_fov, offset_angle=0.0):
         raise InputError("the object cannot be framed: the camera offset leaves no field of "
                          "view (reduce the baseline or toe-in, or use a shorter focal length)")
     return radius / math.sin(room)
+
+
+# --- coverage before the work (core/coverage.py) --------------------------------------------------
+#: Lights that only light the scene for the cameras (not a method's emitters).
+_SCENE_LIGHTS = ("key", "fill")
+
+
+def _emitter(light, centre, radius, T, name):
+    """A light as a coverage viewpoint (in the object's rest frame through ``T``)."""
+    from ...core.coverage import viewpoint
+    M = np.array(T @ light.matrix_world, dtype=np.float64)
+    if light.data.type == "SUN":  # a distant light: far along the direction towards it
+        towards = M[:3, 2] / max(np.linalg.norm(M[:3, 2]), 1e-300)
+        eye = centre + towards * 100.0 * radius
+    else:
+        eye = M[:3, 3]
+    return viewpoint(name, eye, centre, radius)
+
+
+def rig_viewpoints(root):
+    """The rig's cameras and emitters as the object sees them, for coverage prediction.
+
+    Returns
+    -------
+    setups : list of (list of Camera, list of Camera)
+        One (cameras, emitters) entry per pose of the object (frames with an
+        ``object_matrix`` are moved back to the object's rest frame); cameras in capture
+        order (the reference first), emitters the rig's own lights (projector, laser, lamp,
+        dome lights; not the key and fill lights) as :func:`core.coverage.viewpoint`.
+    centre : (3,) float
+        Centre of the object's bounding box (metres).
+    radius : float
+        Radius about it of the object's vertices (metres).
+    """
+    from ..convert import camera_from_blender
+    kind = rig_kind(root)
+    target = rig_target(root)
+    scene = bpy.context.scene
+    centre, radius = framing_sphere(target, 1.0, "predict coverage")
+    rest = target.matrix_world.copy()
+    lights = [o for o in rig_lights(root) if o.get(NAME_PROP) not in _SCENE_LIGHTS]
+    setups = {}
+    for fr in rig_module(kind).frames(root):
+        om = fr.get("object_matrix")
+        key = None if om is None else tuple(round(v, 9) for row in om for v in row)
+        T = rest @ om.inverted() if om is not None else Matrix.Identity(4)
+        cams, emitters, names = setups.setdefault(key, ([], [], set()))
+        name = frame_camera_name(fr)
+        if name not in names:
+            names.add(name)
+            cam = fr["camera"]
+            saved = cam.matrix_world.copy()
+            try:
+                pose = fr.get("camera_matrix")
+                cam.matrix_world = T @ (saved if pose is None else pose)
+                cams.append(camera_from_blender(cam, scene, name))
+            finally:
+                cam.matrix_world = saved
+        on = lights if fr.get("lights") is None else [o for o in fr["lights"] if o in lights]
+        for light in on:
+            lname = f"light {light.get(NAME_PROP, light.name)}"
+            if lname not in names:
+                names.add(lname)
+                emitters.append(_emitter(light, centre, radius, T, lname))
+    return [(c, e) for c, e, _ in setups.values()], centre, radius
+
+
+#: Surface samples of a coverage prediction (a share of the surface, not a metric: a few
+#: tens of thousands answer to a percent).
+COVERAGE_SAMPLES = 20_000
+
+
+def predict_coverage(root, method_params):
+    """Share of the target's surface each method can recover with the rig at ``root``.
+
+    Parameters
+    ----------
+    root : bpy.types.Object
+        A rig root.
+    method_params : dict
+        Method name -> resolved parameters (or None for the defaults).
+
+    Returns
+    -------
+    dict
+        Method name -> ``share`` (0..1), ``rule``, ``hint`` (:func:`core.coverage.predict`),
+        and ``seen`` (share seen by any camera of the rig at all).
+    """
+    from ...core import coverage
+    from ..capture import surface_samples
+    kind = rig_kind(root)
+    setups, centre, _ = rig_viewpoints(root)
+    points, _, normals = surface_samples(rig_target(root), n=COVERAGE_SAMPLES, seed=1)
+    spacing = coverage.sample_spacing(points)
+    seen = coverage.predict(points, normals, setups, {"min_views": 1, "max_angle_deg": 89.0},
+                            centre, kind, spacing)["share"]
+    out, by_rule = {}, {}
+    for name, params in method_params.items():
+        rule = registry.coverage_rule(name, kind, params)
+        key = tuple(sorted(rule.items()))
+        if key not in by_rule:  # methods with the same rule share one prediction
+            by_rule[key] = coverage.predict(points, normals, setups, rule, centre, kind,
+                                            spacing)
+        out[name] = dict(by_rule[key], seen=seen)
+    return out

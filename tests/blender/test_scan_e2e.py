@@ -36,6 +36,8 @@ def scan_dir(tmp_path_factory):
 def test_scan_prints_its_summary_without_blender_log_lines(scan_dir):
     stdout = (scan_dir.parent / "stdout.txt").read_text()
     assert "ssd on rig stereo: wrote" in stdout and "accuracy" in stdout
+    # the coverage predicted before the capture, with its hint (one side of the object)
+    assert "coverage: ssd can recover" in stdout and "from one side" in stdout
     # Cycles' "Saved: ..." and the .blend save's "Info: Saved" lines are hidden by the CLI
     assert "Saved" not in stdout and "render" not in stdout.lower(), stdout[:1000]
 
@@ -49,6 +51,8 @@ def test_scan_writes_every_output(scan_dir):
     assert read_pfm(scan_dir / "depth.pfm").shape == (left.height, left.width)
     metrics = json.loads((scan_dir / "metrics.json").read_text())
     assert metrics["method"] == "ssd" and metrics["timings"]["capture_s"] > 0
+    assert 0 < metrics["coverage_predicted"]["share"] < 0.6  # one side seen
+    assert cap.meta["coverage"]["ssd"] == metrics["coverage_predicted"]
 
 
 def test_scan_result_lies_on_the_true_surface(scan_dir):
