@@ -13,11 +13,15 @@ see BLENDER-NOTES (Versions) and ``tests/compat/``.
   :func:`exr_passes` groups channels by the names the file has.
 - OpenImageIO: inside Blender's own Python, under ``python/lib/pythonX.Y/site-packages``
   (``python/lib/site-packages`` on Windows), which is not on ``sys.path``.
+- Node trees: 4.5 creates materials, worlds and lights without nodes (``node_tree`` None until
+  ``use_nodes = True``); 5.x always gives them one and deprecates ``use_nodes`` (a
+  DeprecationWarning on every use, "expected to be removed in Blender 6.0").
 """
 
 import glob
 import os
 import sys
+import warnings
 
 import bpy
 
@@ -71,6 +75,25 @@ def use_exr(state, image_settings, multilayer=False):
 def image_format(image_settings):
     """``(media_type or None, file_format)``: what the settings write, on any version."""
     return getattr(image_settings, "media_type", None), image_settings.file_format
+
+
+# --- node trees ---------------------------------------------------------------------------------
+def node_tree(idblock):
+    """The node tree of a material, world or light, switched on where it is not (4.5).
+
+    Parameters
+    ----------
+    idblock : bpy.types.Material, bpy.types.World or bpy.types.Light
+
+    Returns
+    -------
+    bpy.types.NodeTree
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # 5.x: always on, and deprecated
+        if hasattr(idblock, "use_nodes") and not idblock.use_nodes:
+            idblock.use_nodes = True
+    return idblock.node_tree
 
 
 # --- multilayer EXR pass names -----------------------------------------------------------------

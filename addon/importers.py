@@ -14,6 +14,7 @@ import numpy as np
 from ..core import results as R
 from ..core.errors import InputError
 from ..core.io.ply import read_ply
+from . import compat
 from .materials import node_material
 
 COLOR_ATTRIBUTE = "Col"
@@ -486,9 +487,7 @@ def normal_map_images(result, name):
 def _empty_node_material(name):
     """A new material (a new name even if ``name`` exists) with an empty node tree."""
     mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
-    mat.node_tree.nodes.clear()
+    compat.node_tree(mat).nodes.clear()
     return mat, mat.node_tree
 
 

@@ -4,6 +4,7 @@ override of the rigs that declare it."""
 import bpy
 
 from ..core.errors import InputError
+from . import compat
 
 
 def node_material(name):
@@ -14,9 +15,7 @@ def node_material(name):
     if mat is not None:
         return mat, False
     mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:  # Blender < 5 starts without nodes
-        mat.use_nodes = True
-    mat.node_tree.nodes.clear()
+    compat.node_tree(mat).nodes.clear()
     return mat, True
 
 

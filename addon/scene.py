@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import InputError
+from . import compat
 from .signals import deferred
 
 #: Mesh file types and the Blender importer used for each (default axes, as the importer has them).
@@ -48,9 +49,7 @@ def uniform_world(name, grey, strength):
     bpy.types.World
     """
     world = bpy.data.worlds.new(name)
-    if world.node_tree is None:  # Blender < 5 starts without nodes
-        world.use_nodes = True
-    bg = world.node_tree.nodes.get("Background")
+    bg = compat.node_tree(world).nodes.get("Background")
     if bg is not None:
         bg.inputs["Color"].default_value = (grey, grey, grey, 1.0)
         bg.inputs["Strength"].default_value = strength

@@ -17,6 +17,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from .. import compat
 from . import NAME_PROP, SENSOR_MM, target_bounds, target_points
 from . import stereo as _stereo
 
@@ -58,9 +59,7 @@ def add_plane(root, name, centre_local, normal, size, albedo=0.5):
     if np.dot(np.cross(np.subtract(verts[1], verts[0]), np.subtract(verts[2], verts[0])), n) < 0:
         me.flip_normals()
     mat = bpy.data.materials.new(f"ScanLab {name}")
-    if mat.node_tree is None:  # Blender < 5 starts materials without nodes
-        mat.use_nodes = True
-    nt = mat.node_tree
+    nt = compat.node_tree(mat)
     for node in list(nt.nodes):
         nt.nodes.remove(node)
     bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
@@ -144,8 +143,7 @@ def _math(nt, op, a=None, b=None, value=None):
 
 
 def _light_tree(light):
-    light.use_nodes = True
-    nt = light.node_tree
+    nt = compat.node_tree(light)
     for node in list(nt.nodes):
         nt.nodes.remove(node)
     out = nt.nodes.new("ShaderNodeOutputLight")

@@ -188,3 +188,43 @@ def test_a_blender_without_openimageio_gets_one_line_naming_it(monkeypatch, tmp_
         compat.openimageio()
     assert "\n" not in str(err.value) and bpy.app.version_string in str(err.value)
     assert os.fspath(tmp_path) in str(err.value)
+
+
+# --- node trees -------------------------------------------------------------------------------------
+def test_node_tree_of_new_materials_worlds_and_lights_without_deprecation_warnings():
+    import warnings
+    blocks = (bpy.data.materials.new("compat m"), bpy.data.worlds.new("compat w"),
+              bpy.data.lights.new("compat l", "POINT"))
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            trees = [compat.node_tree(b) for b in blocks]
+        assert all(t is not None and t == b.node_tree for t, b in zip(trees, blocks))
+        assert [w for w in caught if "use_nodes" in str(w.message)] == []  # 5.x deprecates it
+    finally:
+        bpy.data.materials.remove(blocks[0])
+        bpy.data.worlds.remove(blocks[1])
+        bpy.data.lights.remove(blocks[2])
+
+
+class Material45:
+    """A new material as bpy 4.5.18 has it: use_nodes False, no node tree until it is set."""
+
+    def __init__(self):
+        self.node_tree, self._use_nodes = None, False
+
+    @property
+    def use_nodes(self):
+        return self._use_nodes
+
+    @use_nodes.setter
+    def use_nodes(self, value):
+        self._use_nodes = value
+        self.node_tree = self.node_tree or object()
+
+
+def test_node_tree_switches_nodes_on_where_a_new_block_has_none():
+    mat = Material45()
+    tree = compat.node_tree(mat)
+    assert tree is not None and mat.use_nodes
+    assert compat.node_tree(mat) is tree  # the same tree the second time
