@@ -51,12 +51,30 @@ FACTORIES = {
     "stereo_array": lambda: __import__("scanlab.core.multiview.array_synthetic",
                                        fromlist=["x"])
     .array_capture(n=3, width=64, height=48, surface_samples=2000),
+    # the light dome with its reference spheres in view: chrome (light calibration) and one
+    # of the object's material (example-based), which the plain dome capture lacks
+    "light_dome+chrome": lambda: __import__("scanlab.core.photometric.synthetic",
+                                            fromlist=["x"]).chrome_scene(size=48, n_lights=6),
+    "light_dome+reference": lambda: __import__("scanlab.core.photometric.synthetic",
+                                               fromlist=["x"])
+    .bumpy_plane(size=32, n_lights=6, reference_sphere=True),
 }
+
+#: methods that read more than their rig's plain capture -> the capture that has it, so that
+#: their cases below run the method instead of stopping at "the capture has no chrome sphere"
+METHOD_CAPTURES = {"chrome_sphere": "light_dome+chrome", "example_based": "light_dome+reference"}
 
 
 @functools.lru_cache(maxsize=None)
 def base_capture(rig):
     return FACTORIES[rig]()
+
+
+def capture_key(name):
+    """The FACTORIES key of the capture ``name``'s cases run on."""
+    if name in METHOD_CAPTURES:
+        return METHOD_CAPTURES[name]
+    return next((r for r in registry.get(name).rigs if r in FACTORIES), None)
 
 
 def _image_paths(cap):
@@ -82,12 +100,10 @@ def corrupted(cap, how):
 
 def _cases():
     for m in registry.methods():
-        rigs = [r for r in m.rigs if r in FACTORIES] if m.rigs else []
         if not m.rigs:
             continue  # the surface methods take points, not captures (tests/core/test_surface_*)
         for how in ("constant", "nonfinite"):
-            yield pytest.param(m.name, rigs[0] if rigs else None, how,
-                               id=f"{m.name}-{how}")
+            yield pytest.param(m.name, capture_key(m.name), how, id=f"{m.name}-{how}")
 
 
 @pytest.mark.parametrize("name,rig,how", list(_cases()))
@@ -125,14 +141,12 @@ VOLUME_METHODS = ("dp", "sgm", "variational", "gc_expansion", "gc_swap", "multib
 UNCHECKED = ()
 
 
-def _rig_of(name):
-    return next(r for r in registry.get(name).rigs if r in FACTORIES)
 
 
 @pytest.mark.parametrize("name", VOLUME_METHODS)
 def test_volume_methods_refuse_beyond_the_memory_limit(name, monkeypatch):
     method = registry.get(name)
-    cap = base_capture(_rig_of(name))
+    cap = base_capture(capture_key(name))
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.001")  # 1 KB: every volume is over it
     with pytest.raises(MemoryLimitError) as err:
         method.run(cap, method.resolve({}))
@@ -151,6 +165,18 @@ def test_every_method_is_classified_for_memory():
     assert not missing, f"classify {missing} in VOLUME_METHODS, UNCHECKED or STREAMING"
 
 
+@pytest.mark.parametrize("name", VOLUME_METHODS + UNCHECKED)
+def test_every_method_runs_on_its_clean_capture(name):
+    """Each method gets a result from its capture here as built, without a ScanLabError: a
+    capture lacking what a method reads would make the degenerate-image and memory cases
+    pass on the method's first check instead of running it. (The streaming methods are
+    run to a result in test_streaming_methods_need_no_volume.)"""
+    method = registry.get(name)
+    result = method.run(base_capture(capture_key(name)), method.resolve({}))
+    assert isinstance(result, (CameraSet, DepthMap, Mesh, NormalMap, PointCloud, VoxelGrid)), \
+        type(result)
+
+
 STREAMING = ("ssd", "sad", "ncc", "census", "coarse_to_fine", "gray_code", "phase_shift",
              "laser", "shadow_scan", "tof", "spacetime_stereo", "photometric_stereo",
              "chrome_sphere", "integrate", "example_based", "factorization",
@@ -160,14 +186,15 @@ STREAMING = ("ssd", "sad", "ncc", "census", "coarse_to_fine", "gray_code", "phas
 @pytest.mark.parametrize("name", STREAMING)
 def test_streaming_methods_need_no_volume(name, monkeypatch):
     method = registry.get(name)
-    cap = base_capture(_rig_of(name))
+    cap = base_capture(capture_key(name))
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.001")
     try:
-        method.run(cap, method.resolve({}))
+        result = method.run(cap, method.resolve({}))
     except MemoryLimitError as err:
         pytest.fail(f"{name} checks a volume: move it to VOLUME_METHODS ({err})")
-    except ScanLabError:
-        pass  # e.g. the light dome capture has no chrome sphere: not a memory question
+    # its capture gives it a result when unlimited (test_every_method_runs_on_its_clean_capture)
+    # so any other error here would be the limit's doing too
+    assert isinstance(result, (CameraSet, DepthMap, Mesh, NormalMap, PointCloud, VoxelGrid))
 
 
 # --- degenerate geometry: zero baseline, a single view, a static camera ------------------------

@@ -112,15 +112,32 @@ def test_space_carving_recovers_the_concavity(cup):
     i, j, k = np.round((np.array([0.0, 0.0, 0.55]) - g.origin) / g.voxel_size).astype(int)
     assert vh.occupancy[i, j, k] and not g.occupancy[i, j, k]
     surf = cap.surface_points()
-    r_vh = accuracy_completeness(vh.surface_points().points, surf, cap.diagonal)
-    r = accuracy_completeness(g.surface_points().points, surf, cap.diagonal)
-    # measured at 96^3 with the defaults (tuned on Cycles renders of the cup: 27 points per
-    # voxel, combined check): visual hull 1.10 % / 0.885, space carving 1.12 % / 0.901 in 19
-    # passes; with the former footprint test the brightness-normalised variant
-    # (shading_invariant, absolute threshold 0.04) reached 0.97 % / 0.951 here, where every
-    # texture has its own hue, but carved a Cycles render away
-    assert r["accuracy_rel"] < 0.015 and r["completeness"] > 0.88
-    assert r["completeness"] > r_vh["completeness"] + 0.005
+    vh_pts, sc_pts = vh.surface_points().points, g.surface_points().points
+    r_vh = accuracy_completeness(vh_pts, surf, cap.diagonal)
+    r = accuracy_completeness(sc_pts, surf, cap.diagonal)
+    # over the whole object, measured at 96^3 with the defaults (tuned on Cycles renders of
+    # the cup: 27 points per voxel, combined check): visual hull 1.10 % / 0.885, space carving
+    # 1.12 % / 0.901 in 19 passes. The accuracy is the voxels' (1.6 voxels) for both, the pit
+    # being 12 % of the surface: it is bounded near the measured figure only; the completeness
+    # must also beat the hull's
+    assert r["accuracy_rel"] < 0.013
+    assert r["completeness"] > 0.893 and r["completeness"] > r_vh["completeness"] + 0.008
+    # in the pit, which the visual hull cannot see: the true dish (2153 of 17537 samples)
+    # and the result points above it (within 0.45 of the axis, z > 0.3). Measured: dish
+    # completeness hull 0.061, space carving 0.190; accuracy of the points above the dish
+    # hull 12.9 %, space carving 3.6 % of the diagonal
+    dish = (np.linalg.norm(surf - np.asarray(scene.pit_center), axis=1) < scene.pit_radius) & \
+        (np.linalg.norm(surf, axis=1) < 1 - 1e-4)
+
+    def above_dish(p):
+        return p[(np.hypot(p[:, 0], p[:, 1]) < 0.45) & (p[:, 2] > 0.3)]
+
+    d_vh = accuracy_completeness(vh_pts, surf[dish], cap.diagonal)["completeness"]
+    d_sc = accuracy_completeness(sc_pts, surf[dish], cap.diagonal)["completeness"]
+    assert d_sc > 0.15 and d_sc > d_vh + 0.08, (d_sc, d_vh)
+    a_vh = accuracy_completeness(above_dish(vh_pts), surf, cap.diagonal)["accuracy_rel"]
+    a_sc = accuracy_completeness(above_dish(sc_pts), surf, cap.diagonal)["accuracy_rel"]
+    assert a_sc < 0.05 and a_sc < 0.5 * a_vh, (a_sc, a_vh)
 
 
 def test_voxel_coloring_ring_above():

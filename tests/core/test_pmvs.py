@@ -8,6 +8,8 @@ every patch centre, and completeness against 100 000 samples of the true surface
 Tolerances are stated with each check; they sit above the figures measured when written.
 """
 
+import time
+
 import numpy as np
 import pytest
 
@@ -37,8 +39,9 @@ def run(sphere):
     _, cap = sphere
     m = registry.get("pmvs")
     messages = []
+    t0 = time.perf_counter()
     res = m.run(cap, m.resolve({}), progress=lambda f, msg: messages.append((f, msg)))
-    return res, messages
+    return res, messages, time.perf_counter() - t0  # the wall time seen from outside
 
 
 def test_registered():
@@ -50,24 +53,41 @@ def test_registered():
     assert (p["min_views"], p["window"], p["cell"], p["iterations"]) == (3, 7, 2, 3)
 
 
-def test_patches_lie_on_the_true_surface(sphere, run):
+@pytest.fixture(scope="module")
+def hull(sphere):
+    """The trivial baseline: the visual hull at 160^3 (a voxel 0.4 % of the diagonal), which
+    on this convex object is the true surface up to its voxels."""
     _, cap = sphere
-    res, _ = run
+    m = registry.get("visual_hull")
+    return m.run(cap, m.resolve({"resolution": 160, "colors": False})).surface_points().points
+
+
+def test_patches_lie_on_the_true_surface(sphere, run, hull):
+    _, cap = sphere
+    res = run[0]
     assert len(res) > 3000
-    radial = np.abs(np.linalg.norm(res.points, axis=1) - 1.0)
-    # the issue's figure (at 320x240: 90 % within 0.5 % of the diagonal); measured here at
-    # half that resolution: 0.03 % for 90 %, 0.06 % for 99 %
-    assert np.quantile(radial, 0.9) < 0.005 * cap.diagonal * 0.5
-    assert np.quantile(radial, 0.99) < 0.005 * cap.diagonal
-    r = accuracy_completeness(res.points, cap.surface_points(), cap.diagonal)
-    # measured: accuracy 0.25 % (bounded by the spacing of the surface samples),
-    # completeness 0.94 (the poles are seen more than 60 degrees off their normal)
-    assert r["accuracy_rel"] < 0.005
-    assert r["completeness"] > 0.85
+    radial = np.abs(np.linalg.norm(res.points, axis=1) - 1.0) / cap.diagonal
+    radial_vh = np.abs(np.linalg.norm(hull, axis=1) - 1.0) / cap.diagonal
+    # distance to the true surface, 90 % / 99 % of the points, in % of the diagonal.
+    # measured: pmvs 0.089 / 0.137; visual hull 0.42 / -
+    q90, q99 = np.quantile(radial, [0.9, 0.99])
+    assert q90 < 0.0015 and q99 < 0.0025, (q90, q99)
+    assert q90 < 0.35 * np.quantile(radial_vh, 0.9)
+    surf = cap.surface_points()
+    r = accuracy_completeness(res.points, surf, cap.diagonal)
+    r_vh = accuracy_completeness(hull, surf, cap.diagonal)
+    # against the 100 000 surface samples (their spacing bounds it from below).
+    # measured: pmvs 0.288 % / 0.960, visual hull 0.47 % / 0.992
+    assert r["accuracy_rel"] < 0.0035 and r["accuracy_rel"] < 0.8 * r_vh["accuracy_rel"], \
+        (r, r_vh)
+    # completeness: the hull of a convex object is complete by construction, so the bound is
+    # the measured figure's (the poles are seen more than 60 degrees off their normal); the
+    # baseline is the matching alone, without expansion (iterations=0): 0.275
+    assert r["completeness"] > 0.93, r
 
 
 def test_normals_and_colours(run):
-    res, _ = run
+    res = run[0]
     true_n = res.points / np.linalg.norm(res.points, axis=1, keepdims=True)
     ang = np.degrees(np.arccos(np.clip(np.sum(res.normals * true_n, axis=1), -1, 1)))
     # measured: median 0.6 deg, 90 % 1.5 deg
@@ -84,7 +104,7 @@ def test_normals_and_colours(run):
 
 
 def test_progress_stages_and_stats(run):
-    res, messages = run
+    res, messages, wall = run
     fractions = [f for f, _ in messages]
     assert all(0.0 <= f <= 1.0 for f in fractions)
     assert all(b >= a - 1e-9 for a, b in zip(fractions, fractions[1:]))
@@ -94,12 +114,15 @@ def test_progress_stages_and_stats(run):
         assert stage in text, stage
     st = res.extras["stats"]
     assert st["patches"] == len(res) and len(st["iterations"]) == 3
-    assert st["patches_per_second"] == pytest.approx(st["patches"] / st["seconds"], rel=0.01)
+    # the rate is that of the run as timed from outside (the method's clock starts after the
+    # views are loaded: measured 0.97 of the wall time)
+    assert 0.5 * wall < st["seconds"] <= wall
+    assert st["patches_per_second"] * wall == pytest.approx(len(res), rel=0.5)
     assert st["seed_patches"] < st["patches"]  # the expansion did the bulk of the work
 
 
 def test_ply_keeps_normals_colours_scores(run, tmp_path):
-    res, _ = run
+    res = run[0]
     path = tmp_path / "pmvs.ply"
     res.save(path)
     d = read_ply(path)
@@ -113,7 +136,7 @@ def test_filters_remove_outliers(sphere, run):
     behind it) keep their visibility rows and a high score; the filters must remove them and
     keep the surface."""
     _, cap = sphere
-    res, _ = run
+    res = run[0]
     m = registry.get("pmvs")
     params = m.resolve({})
     views = load_views(cap, need_images=True)
@@ -196,7 +219,7 @@ def test_each_patch_owns_its_reference_cell(sphere, run):
     cell their centre projects to in their reference image, and there are fewer patches
     than cells in the silhouettes."""
     _, cap = sphere
-    res, _ = run
+    res = run[0]
     views = load_views(cap, need_images=True)
     ref = res.attributes["reference"].astype(np.int64)
     cam = np.einsum("pij,pj->pi", views.R[ref], res.points) + views.t[ref]
