@@ -88,6 +88,7 @@ def main():
         print(f"  {res}^3: {t:7.3f} s {_cpu()}, {g.extras['passes']} passes, carved "
               f"{g.extras['carved']}")
     bench_import()
+    bench_import_points()
 
 
 def bench_coloring(scene, resolution=200):
@@ -132,6 +133,30 @@ def bench_import(target=1_000_000):
     print(f"import of {len(sp.points) / 1e6:.2f} M surface voxels (grid {occ.shape}): "
           f"{t:6.3f} s {_cpu()}, of which surface extraction {t_surface:6.3f} s "
           "(target: 1 M voxels < 2 s)")
+
+
+def bench_import_points(n=100_000):
+    """Blender import of an ``n``-point coloured cloud (the former timed test's case, target
+    under 1 s) beside Blender's own PLY importer reading the same points from a file."""
+    try:
+        import bpy
+        from scanlab.addon import importers, scene
+    except ImportError:
+        print("import of 100k points: bpy is not available, skipped")
+        return
+    import tempfile
+    from scanlab.core.io.ply import write_ply
+    from scanlab.core.results import PointCloud
+    rng = np.random.default_rng(0)
+    cloud = PointCloud(rng.random((n, 3)), rng.random((n, 3)))
+    scene.reset_scene()
+    t, _ = _best(lambda: importers.import_result(cloud, "bench points"), repeat=3)
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "points.ply")
+        write_ply(path, cloud.points, colors=cloud.colors)
+        t_ply, _ = _best(lambda: bpy.ops.wm.ply_import(filepath=path), repeat=3)
+    print(f"import of {n // 1000}k coloured points: scanlab {t:6.3f} s, Blender's PLY importer "
+          f"{t_ply:6.3f} s {_cpu()} (target: < 1 s)")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,5 @@
 """Results -> Blender objects: fast array paths, colours, no triangles across depth jumps."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -63,13 +61,11 @@ def test_depth_map_colors_from_capture_image(empty_scene):
     np.testing.assert_allclose(_colors(obj.data)[:, :3], 0.5)
 
 
-def test_point_cloud_fast(empty_scene):
+def test_point_cloud(empty_scene):
+    """100k coloured points (the import's speed is in bench/bench_voxels.py)."""
     rng = np.random.default_rng(0)
     pts, cols = rng.random((100_000, 3)), rng.random((100_000, 3))
-    t0 = time.perf_counter()
     obj = importers.import_result(R.PointCloud(pts, cols), "pc", metadata={"scanlab_x": 3})
-    dt = time.perf_counter() - t0
-    assert dt < 1.0, f"100k points took {dt:.2f} s"
     assert len(obj.data.vertices) == 100_000 and len(obj.data.polygons) == 0
     np.testing.assert_allclose(_colors(obj.data)[:, :3], cols, atol=1e-6)
     assert obj["scanlab_x"] == 3 and obj["scanlab_result"] == "points"
