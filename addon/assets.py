@@ -344,15 +344,18 @@ def _pretzel():
     ys = np.linspace(-0.45, 0.45, int(n * 0.45))
     zs = np.linspace(-0.2, 0.2, int(n * 0.2))
     X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
-    sdf = np.full(X.shape, np.inf)
+    sdf = None
     for cx in (-0.56, 0.0, 0.56):  # smooth union of three tori (R 0.3, r 0.09)
         d = np.hypot(np.hypot(X - cx, Y) - 0.3, Z) - 0.09
+        if sdf is None:
+            sdf = d
+            continue
         h = np.clip(0.5 + 0.5 * (sdf - d) / 0.05, 0, 1)
-        sdf = np.where(np.isinf(sdf), d, sdf * (1 - h) + d * h - 0.05 * h * (1 - h))
+        sdf = sdf * (1 - h) + d * h - 0.05 * h * (1 - h)
     step = np.array([xs[1] - xs[0], ys[1] - ys[0], zs[1] - zs[0]])
     verts, faces, _, _ = marching_cubes(sdf, 0.0, spacing=tuple(step))
     verts += [xs[0], ys[0], zs[0]]
-    obj = _mesh_object("Pretzel", verts, faces[:, ::-1])
+    obj = _mesh_object("Pretzel", verts, faces)
     obj.rotation_euler = (math.radians(70.0), 0.0, 0.0)  # stands up, facing the rigs
     obj.location = (0.0, 0.0, 0.45)
     return obj
