@@ -164,8 +164,10 @@ def register_needs(method, rig, settings=None, why="", coverage=None, limit=""):
     Parameters
     ----------
     settings : dict, optional
-        Rig setting -> value the capture should use; a value ``(">=", x)`` asks for at least
-        ``x`` (a count or a resolution that may be higher).
+        Rig setting -> value the capture should use: ``x`` (needed: a different value set
+        by hand is kept with a warning), ``(">=", x)`` (at least ``x``: a count or a
+        resolution that may be higher) or ``("~", x)`` (a layout choice: a value set by hand
+        replaces it without a warning).
     why : str
         One line printed with the choice ("reference spheres calibrate the lights").
     coverage : dict, optional
@@ -242,13 +244,14 @@ def fit_rig(method, kind, by_hand):
     """
     need = capture_needs(method, kind)
     params = {p.name: p for p in rig(kind)["params"]}
-    settings, chosen, warnings = dict(by_hand), {}, []
+    settings, chosen, warnings, same = dict(by_hand), {}, [], {}
     for name, want in need["settings"].items():
         at_least = isinstance(want, tuple) and want[:1] == (">=",)
-        value = want[1] if at_least else want
+        preferred = isinstance(want, tuple) and want[:1] == ("~",)
+        value = want[1] if at_least or preferred else want
         if name in by_hand:
             have = by_hand[name]
-            ok = have >= value if at_least else have == value
+            ok = preferred or (have >= value if at_least else have == value)
             if not ok:
                 warnings.append(f"rig {kind}: {name}={have} was set by hand, kept; {method} "
                                 f"needs {name}{'>=' if at_least else '='}{value}"
@@ -256,8 +259,12 @@ def fit_rig(method, kind, by_hand):
             continue
         default = params[name].default
         if (at_least and default >= value) or (not at_least and default == value):
+            same[name] = value
             continue
         settings[name] = chosen[name] = value
+    if chosen:  # the layout in full, also the values that happen to be the defaults
+        chosen.update(same)
+        settings.update(same)
     return settings, chosen, warnings
 
 

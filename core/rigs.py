@@ -238,3 +238,22 @@ register_needs("example_based", "light_dome", settings={"reference_spheres": Tru
                why="the sphere of the object's material gives the examples")
 register_needs("chrome_sphere", "light_dome", settings={"reference_spheres": True},
                why="the chrome sphere calibrates the light directions")
+# Volumetric and multi-view stereo methods on a concave object: one ring at 30 deg leaves the
+# underside and the inside of a cup (core/coverage.py predicts 66 % for space carving on the
+# cup); a ring at 60 deg sees into it, one at -30 deg under it (90 % predicted, 32 views).
+_ALL_ROUND = {"rings": (">=", 2), "elevation_deg": ("~", -30.0),
+              "second_elevation_deg": ("~", 60.0), "views": ("~", 16)}
+_WHY_RINGS = "a ring below and one above see under the object and into its concavities"
+for _method in ("visual_hull", "space_carving", "pmvs", "plane_sweep"):
+    register_needs(_method, "ring", settings=_ALL_ROUND, why=_WHY_RINGS)
+# voxel colouring orders voxels near to far: every camera above the object
+register_needs("voxel_coloring", "ring", settings={"rings": (">=", 2),
+                                                   "second_elevation_deg": ("~", 60.0),
+                                                   "views": ("~", 16)},
+               why="a second ring at 60 deg sees into concavities (cameras stay above the "
+                   "object, as voxel colouring's near-to-far order needs)")
+for _method in ("visual_hull", "space_carving", "voxel_coloring", "pmvs", "plane_sweep"):
+    register_needs(_method, "turntable", settings={"second_ring": True,
+                                                   "second_elevation_deg": ("~", 60.0)},
+                   why="a second ring at 60 deg sees into concavities")
+del _method

@@ -181,8 +181,8 @@ def _start_blender():
     arm_import_interruption()
     with deferred("blender-import"):
         import bpy  # noqa: F401
-        from ..addon import capture, importers, scene  # noqa: F401
-        capture._oiio()
+        from ..addon import capture, compat, importers, scene  # noqa: F401
+        compat.openimageio()
     interruption_point("blender-started")
 
 

@@ -239,3 +239,20 @@ def test_visual_hull_prediction_against_the_visual_hull(rings, measured):
     pred = coverage.predict(surf, nrm, [(cap.cameras, [])],
                             registry.coverage_rule("visual_hull", "ring"), c, "ring")
     assert pred["share"] == pytest.approx(got, abs=0.03)
+
+
+def test_fit_rig_for_a_concave_object_on_a_ring():
+    """pmvs on a ring gets a ring below and one above (the layout the coverage predicts 90 %
+    for on the cup, against 66 % on the default ring); a layout value set by hand replaces the
+    choice silently, a requirement set by hand is kept with a warning."""
+    settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {})
+    assert chosen == {"rings": 2, "elevation_deg": -30.0, "second_elevation_deg": 60.0,
+                      "views": 16} and warnings == []
+    settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {"views": 40})
+    assert settings["views"] == 40 and "views" not in chosen and warnings == []
+    settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {"rings": 1})
+    assert settings["rings"] == 1 and "rings" not in chosen
+    assert warnings == [f"rig ring: rings=1 was set by hand, kept; pmvs needs rings>=2 "
+                        f"({registry.capture_needs('pmvs', 'ring')['why']})"]
+    # a method that needs nothing beyond the rig's defaults changes nothing
+    assert registry.fit_rig("ssd", "stereo", {}) == ({}, {}, [])
