@@ -385,8 +385,12 @@ class CaptureWriter:
     def __enter__(self):
         self._ctx = atomic_folder(self.folder, overwrite=self.overwrite, what="capture")
         self.tmp = self._ctx.__enter__()
-        os.makedirs(os.path.join(self.tmp, "images"))
-        os.makedirs(os.path.join(self.tmp, "ground_truth"))
+        try:
+            os.makedirs(os.path.join(self.tmp, "images"))
+            os.makedirs(os.path.join(self.tmp, "ground_truth"))
+        except BaseException as err:  # a full disk: no partial folder, one OutputError
+            self._ctx.__exit__(type(err), err, err.__traceback__)
+            raise
         return self
 
     def __exit__(self, exc_type, exc, tb):

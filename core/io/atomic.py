@@ -243,11 +243,25 @@ def atomic_folder(final, overwrite=False, what="folder", inputs=()):
                 shutil.rmtree(tmp, ignore_errors=True)
             _remove_created(created)
         if isinstance(err, OSError) and not isinstance(err, ScanLabError):
-            name = err.filename
-            if isinstance(name, str) and tmp and name.startswith(tmp):
-                name = final + name[len(tmp):]  # the user knows the final name, not ours
-            raise OutputError(describe_os_error(err, name)) from err
+            raise OutputError(describe_os_error(err, _final_name(err.filename, final))) \
+                from err
+        if isinstance(err, OutputError) and tmp and tmp in str(err):  # from a writer inside
+            raise OutputError(str(err).replace(tmp, final)) from err.__cause__
         raise
+
+
+def _final_name(name, final):
+    """``name`` with this process's temporary folder of ``final`` (``.NAME.partial-*``,
+    ``.NAME.old-*``) replaced by ``final``: the user knows the final name, not ours."""
+    if not isinstance(name, str):
+        return final
+    parent, base = os.path.split(final)
+    if os.path.dirname(name) == parent or name.startswith(parent + os.sep):
+        rest = name[len(parent) + 1:]
+        first, _, tail = rest.partition(os.sep)
+        if first.startswith((f".{base}.partial-", f".{base}.old-")):
+            return os.path.join(final, tail) if tail else final
+    return name
 
 
 @contextmanager
