@@ -156,3 +156,62 @@ def worst_view_cosine(points, normals, centers):
         v /= np.linalg.norm(v, axis=-1, keepdims=True)
         worst = np.minimum(worst, np.sum(v * normals, axis=-1))
     return worst
+
+
+#: Bounds past which a result is flagged as not trustworthy (:func:`trust`).
+TRUST_REPROJECTION_PX = 1.0
+TRUST_ROTATION_DEG = 1.0
+TRUST_CENTRE_FRAC = 0.005
+TRUST_DEPTH_COVERAGE = 0.5
+TRUST_COMPLETENESS_GAP = 0.3
+
+
+def trust(metrics, frames=None):
+    """Whether a result can be trusted, from its ``metrics.json`` entries.
+
+    Checks that need no ground truth: structure from motion placed every frame and its poses
+    fit the tracks (reprojection RMS under :data:`TRUST_REPROJECTION_PX`); a depth map covers
+    most of the object's pixels. With ground truth: the poses agree with the true ones
+    (mean rotation error under :data:`TRUST_ROTATION_DEG`, centres within
+    :data:`TRUST_CENTRE_FRAC` of the orbit), and the completeness is not far below the
+    coverage predicted for the rig (``coverage_predicted``): the method failed on surface it
+    could see.
+
+    Parameters
+    ----------
+    metrics : dict
+        As written to ``metrics.json`` (``cameras``, ``depth``, ``surface``,
+        ``coverage_predicted``).
+    frames : int, optional
+        Frames of the capture (for the frames-placed check).
+
+    Returns
+    -------
+    dict
+        ``trustworthy`` (bool) and ``reasons`` (list of str, one clause each).
+    """
+    reasons = []
+    cams = metrics.get("cameras") or {}
+    placed = cams.get("frames_placed")
+    if placed is not None and frames and placed < frames:
+        reasons.append(f"{frames - placed} of {frames} frames not placed")
+    rms = cams.get("reprojection_rms_px")
+    if rms is not None and rms > TRUST_REPROJECTION_PX:
+        reasons.append(f"reprojection RMS {rms:.2g} px: the poses do not fit the tracks")
+    rot = cams.get("rotation_error_deg_mean")
+    cen = cams.get("center_error_mean_frac_diameter")
+    if (rot is not None and rot > TRUST_ROTATION_DEG) or \
+            (cen is not None and cen > TRUST_CENTRE_FRAC):
+        reasons.append(f"poses off the ground truth: {rot:.2g} deg mean rotation error, "
+                       f"centres {cen * 100:.2g} % of the orbit off")
+    depth = metrics.get("depth") or {}
+    if depth.get("coverage") is not None and depth["coverage"] < TRUST_DEPTH_COVERAGE:
+        reasons.append(f"only {depth['coverage'] * 100:.0f} % of the object's pixels have a "
+                       "depth")
+    surf = metrics.get("surface") or {}
+    pred = metrics.get("coverage_predicted") or {}
+    if surf.get("completeness") is not None and pred.get("share") is not None and \
+            surf["completeness"] < pred["share"] - TRUST_COMPLETENESS_GAP:
+        reasons.append(f"completeness {surf['completeness'] * 100:.0f} % against the "
+                       f"{pred['share'] * 100:.0f} % the rig lets the method see")
+    return {"trustworthy": not reasons, "reasons": reasons}

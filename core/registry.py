@@ -158,8 +158,9 @@ def register_rig(kind, summary, params=()):
 
 
 def register_needs(method, rig, settings=None, why="", coverage=None, limit=""):
-    """Declare what ``method`` needs of a ``rig`` that captures for it (``core/rigs.py``);
-    a second declaration for the same pair adds to the first.
+    """Declare what ``method`` (``"*"``: every method of the rig) needs of a ``rig`` that
+    captures for it (``core/rigs.py``); a second declaration for the same pair adds to the
+    first.
 
     Parameters
     ----------
@@ -193,9 +194,18 @@ def register_coverage(rig, rule):
 
 def capture_needs(method, rig):
     """What ``method`` (a name) needs of ``rig``: ``settings``, ``why``, ``coverage`` and
-    ``limit`` (empty when it needs nothing beyond the rig's defaults)."""
+    ``limit`` (empty when it needs nothing beyond the rig's defaults); what is declared for
+    every method of the rig (method ``"*"``) first, the method's own over it."""
     _ensure_loaded()
-    return _NEEDS.get((method, rig), {"settings": {}, "why": "", "coverage": {}, "limit": ""})
+    need = {"settings": {}, "why": "", "coverage": {}, "limit": ""}
+    for key in (("*", rig), (method, rig)):
+        d = _NEEDS.get(key)
+        if d:
+            need["settings"].update(d["settings"])
+            need["coverage"].update(d["coverage"])
+            need["why"] = "; ".join(x for x in (need["why"], d["why"]) if x)
+            need["limit"] = d["limit"] or need["limit"]
+    return need
 
 
 def coverage_rule(method, rig, params=None):

@@ -234,6 +234,10 @@ for _kind in ("ring", "turntable"):
 del _kind
 
 # --- what a method needs of the rig that captures for it (registry.fit_rig) -------------------
+# Two-view stereo at 160x120 leaves 90 % of a thin tube's points within 1.46 % of the
+# diagonal, at 320x240 within 0.72 % (issue 20): the family's 1 % needs the finer pixels.
+register_needs("*", "stereo", settings={"resolution_x": ("~", 320), "resolution_y": ("~", 240)},
+               why="window matching needs the finer pixels on thin parts")
 register_needs("example_based", "light_dome", settings={"reference_spheres": True},
                why="the sphere of the object's material gives the examples")
 register_needs("chrome_sphere", "light_dome", settings={"reference_spheres": True},

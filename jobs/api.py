@@ -346,6 +346,8 @@ def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=Non
     predicted = (cap.meta.get("coverage") or {}).get(m.name)
     if predicted:
         metrics["coverage_predicted"] = predicted
+    from ..core.metrics import trust
+    metrics["trust"] = trust(metrics, frames=len(cap.frames) if m.family == "sfm" else None)
     with open(os.path.join(folder, "metrics.json"), "w", encoding="utf-8") as f:
         json.dump(metrics, f, indent=1, default=_json_default)
     files.append("metrics.json")

@@ -356,6 +356,9 @@ def _print_summary(summary):
               f"{surf['accuracy_rel'] * 100:.2f} % of the diagonal; completeness at 1 %: "
               f"{surf['completeness'] * 100:.1f} %")
     print("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in m["timings"].items()))
+    trust = m.get("trust") or {}
+    if trust.get("reasons"):
+        print("  untrustworthy: " + "; ".join(trust["reasons"]))
     fused = m.get("fused")
     if fused:
         what = f"{fused['method']} fusion of {fused['views']} view(s)" if fused["method"] \

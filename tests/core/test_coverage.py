@@ -214,7 +214,7 @@ def test_fit_rig_keeps_what_was_set_by_hand():
                                                   {"reference_spheres": False})
     assert settings["reference_spheres"] is False and chosen == {}
     assert len(warnings) == 1 and "reference_spheres=False was set by hand, kept" in warnings[0]
-    assert registry.fit_rig("ssd", "stereo", {"samples": 4}) [2] == []
+    assert registry.fit_rig("ssd", "stereo", {"samples": 4})[2] == []
 
 
 @pytest.mark.parametrize("rings,measured", [(((12, 40.0), (12, -25.0)), 0.936),
@@ -255,4 +255,8 @@ def test_fit_rig_for_a_concave_object_on_a_ring():
     assert warnings == [f"rig ring: rings=1 was set by hand, kept; pmvs needs rings>=2 "
                         f"({registry.capture_needs('pmvs', 'ring')['why']})"]
     # a method that needs nothing beyond the rig's defaults changes nothing
-    assert registry.fit_rig("ssd", "stereo", {}) == ({}, {}, [])
+    assert registry.fit_rig("tof", "tof", {}) == ({}, {}, [])
+    # what every method of a rig needs: stereo at 320x240 unless a resolution is given
+    assert registry.fit_rig("dp", "stereo", {})[1] == {"resolution_x": 320, "resolution_y": 240}
+    assert registry.fit_rig("dp", "stereo", {"resolution_x": 200, "resolution_y": 150}) == (
+        {"resolution_x": 200, "resolution_y": 150}, {}, [])
