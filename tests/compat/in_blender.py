@@ -5,7 +5,8 @@
 As a new user would: the plain zip (if given) enabled first, which must say in one line on
 stderr which package is missing and register nothing else; then the self-contained zip
 installed through Blender's extension system (``extension_repo_add``,
-``package_install_files``, ``addon_utils.enable``), every rig kind added, each operator SCRIPT
+``package_install_files``, ``addon_utils.enable``), every rig kind added and captured at 32x24
+with the least of each count (frames, views, lights...), each operator SCRIPT
 run as ``blender --background --python SCRIPT -- OUT`` runs it (``OUT`` =
 ``WORK/out/<script stem>``), at least MIN of its points within 1 % of the bounding-box
 diagonal, its reconstruction read back with ``scanlab.import_result``, then a clean
@@ -150,6 +151,36 @@ def add_every_rig(module):
     return kinds
 
 
+#: Every rig captured at this size; each count (frames, steps, views, lights...) at its least.
+TINY = {"resolution_x": 32, "resolution_y": 24, "samples": 1}
+
+
+def capture_every_rig(module, out):
+    """Each rig kind captured at :data:`TINY` with the operator: what differs between versions
+    in its lights, materials and render settings shows here, beyond the two scripts."""
+    registry = importlib.import_module(f"{module}.core.registry")
+    capture = importlib.import_module(f"{module}.core.capture")
+    done = {}
+    for kind, spec in sorted(registry.rigs().items()):
+        settings = dict(TINY)
+        for p in spec["params"]:
+            if p.type is int and p.name not in settings and p.min is not None:
+                settings[p.name] = p.min
+        bpy.ops.wm.read_homefile(use_empty=True)
+        bpy.ops.mesh.primitive_monkey_add()
+        text = " ".join(f"{k}={v}" for k, v in settings.items())
+        assert bpy.ops.scanlab.add_rig(kind=kind, settings=text) == {"FINISHED"}, kind
+        folder = os.path.join(out, kind)
+        t0 = time.perf_counter()
+        assert bpy.ops.scanlab.capture(directory=folder) == {"FINISHED"}, kind
+        cap = capture.Capture.load(folder)
+        assert cap.rig == kind, (cap.rig, kind)
+        truth = os.listdir(os.path.join(folder, "ground_truth"))
+        assert any(n.endswith(".pfm") for n in truth), (kind, truth)
+        done[kind] = round(time.perf_counter() - t0, 1)
+    return done
+
+
 def run_script(script, out, minimum):
     sys.argv = ["blender", "--background", "--python", script, "--", out]
     runpy.run_path(script, run_name="__main__")
@@ -199,6 +230,8 @@ def main(argv):
         module = steps.run("install + enable", install, os.path.abspath(args.zip),
                            os.path.join(work, "repo"))["module"]
         steps.run("every rig", add_every_rig, module)
+        steps.run("every rig captured", capture_every_rig, module,
+                  os.path.join(work, "out", "rigs"))
         for item in args.scripts:
             script, minimum = item.rsplit("=", 1)
             name = os.path.splitext(os.path.basename(script))[0]

@@ -5,8 +5,9 @@
 For each version: a venv under ``--work`` (default ``.cache/compat``, kept between runs; it
 holds nothing but ``bpy`` and what ``bpy`` requires, as a stock Blender has only its own
 numpy), then ``in_blender.py`` in it: the self-contained zip installed through the extension
-system, every rig kind added, the README's operator script for a structured-light rig
-(``gray_code``) and for a stereo rig (``dp``), each reconstruction read back, unregister.
+system, every rig kind added and captured small, the README's operator script for a
+structured-light rig (``gray_code``) and for a stereo rig (``ssd``), each reconstruction read
+back, unregister.
 Blender's render log must not reach the script's stdout or stderr. The outcome of every
 version goes to ``--work/matrix.json`` and a table on stdout; the exit code is 1 when a version
 failed. ``make test-compat`` runs it.
@@ -28,11 +29,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 HERE = pathlib.Path(__file__).resolve().parent
 
 #: bpy version -> (Python it needs, what the README calls it). The newest release at the time
-#: of writing (5.3.1) is in the matrix; add a row when a newer one appears.
+#: of writing (5.3.1) is in the matrix; add a row when a newer one appears. 5.0 and 5.1 lie
+#: between the versions studios run; ``make test-compat`` runs the first three by default.
 MATRIX = {
     "4.5.18": ("3.11", "4.5 LTS"),
     "5.2.4": ("3.13", "5.2 LTS"),
     "5.3.1": ("3.13", "5.3"),
+    "5.0.1": ("3.11", "5.0"),
+    "5.1.2": ("3.13", "5.1"),
 }
 
 #: Lines of Blender's render log (4.x prints "Fra:" / "Saved:", 5.x "render | Saved: ...").
@@ -178,7 +182,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--zip", required=True, help="the self-contained zip (make extension-wheels)")
     p.add_argument("--plain", help="the plain zip (make extension): must name what is missing")
-    p.add_argument("--versions", nargs="+", default=list(MATRIX), choices=list(MATRIX))
+    p.add_argument("--versions", nargs="+", default=list(MATRIX)[:3], choices=list(MATRIX))
     p.add_argument("--work", default=str(ROOT / ".cache" / "compat"))
     p.add_argument("--timeout", type=float, default=1500, help="seconds per version")
     args = p.parse_args(argv)
