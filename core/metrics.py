@@ -174,8 +174,8 @@ def trust(metrics, frames=None):
     most of the object's pixels. With ground truth: the poses agree with the true ones
     (mean rotation error under :data:`TRUST_ROTATION_DEG`, centres within
     :data:`TRUST_CENTRE_FRAC` of the orbit), and the completeness is not far below the
-    coverage predicted for the rig (``coverage_predicted``): the method failed on surface it
-    could see.
+    coverage predicted for the rig (``coverage_predicted``; not for the sparse points of
+    structure from motion): the method failed on surface it could see.
 
     Parameters
     ----------
@@ -202,8 +202,8 @@ def trust(metrics, frames=None):
     cen = cams.get("center_error_mean_frac_diameter")
     if (rot is not None and rot > TRUST_ROTATION_DEG) or \
             (cen is not None and cen > TRUST_CENTRE_FRAC):
-        reasons.append(f"poses off the ground truth: {rot:.2g} deg mean rotation error, "
-                       f"centres {cen * 100:.2g} % of the orbit off")
+        reasons.append(f"poses off the ground truth: {rot:.3g} deg mean rotation error, "
+                       f"centres {cen * 100:.3g} % of the orbit off")
     depth = metrics.get("depth") or {}
     if depth.get("coverage") is not None and depth["coverage"] < TRUST_DEPTH_COVERAGE:
         reasons.append(f"only {depth['coverage'] * 100:.0f} % of the object's pixels have a "
@@ -211,7 +211,7 @@ def trust(metrics, frames=None):
     surf = metrics.get("surface") or {}
     pred = metrics.get("coverage_predicted") or {}
     if surf.get("completeness") is not None and pred.get("share") is not None and \
-            surf["completeness"] < pred["share"] - TRUST_COMPLETENESS_GAP:
+            not cams and surf["completeness"] < pred["share"] - TRUST_COMPLETENESS_GAP:
         reasons.append(f"completeness {surf['completeness'] * 100:.0f} % against the "
                        f"{pred['share'] * 100:.0f} % the rig lets the method see")
     return {"trustworthy": not reasons, "reasons": reasons}

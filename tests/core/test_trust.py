@@ -23,6 +23,12 @@ def test_each_failure_is_named():
     assert not t["trustworthy"]
     assert t["reasons"] == ["poses off the ground truth: 20 deg mean rotation error, centres "
                             "11 % of the orbit off"]
+    # the knot on the default orbit as measured (tests pass it as data: 155.6 deg, 26.5 %)
+    t = trust({"cameras": {"frames_placed": 60, "reprojection_rms_px": 0.60,
+                           "rotation_error_deg_mean": 155.59,
+                           "center_error_mean_frac_diameter": 0.265}}, frames=60)
+    assert t["reasons"] == ["poses off the ground truth: 156 deg mean rotation error, centres "
+                            "26.5 % of the orbit off"]
     t = trust({"cameras": {"frames_placed": 8, "reprojection_rms_px": 2.5}}, frames=24)
     assert t["reasons"] == ["16 of 24 frames not placed",
                             "reprojection RMS 2.5 px: the poses do not fit the tracks"]
@@ -30,6 +36,9 @@ def test_each_failure_is_named():
     assert t["reasons"] == ["only 30 % of the object's pixels have a depth"]
     t = trust({"surface": {"completeness": 0.4}, "coverage_predicted": {"share": 0.9}})
     assert t["reasons"] == ["completeness 40 % against the 90 % the rig lets the method see"]
+    # sparse structure-from-motion points are not held to a completeness
+    assert trust({"cameras": {"frames_placed": 5}, "surface": {"completeness": 0.01},
+                  "coverage_predicted": {"share": 0.9}}, frames=5)["trustworthy"]
     # within the gap: a method below its coverage by less than 30 points is not flagged
     assert trust({"surface": {"completeness": 0.7},
                   "coverage_predicted": {"share": 0.9}})["trustworthy"]
