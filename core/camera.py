@@ -72,6 +72,10 @@ class Camera:
             raise InputError(f"camera {self.name!r}: R is not a rotation matrix")
         if self.K[0, 0] <= 0 or self.K[1, 1] <= 0:
             raise InputError(f"camera {self.name!r}: focal lengths in K must be positive")
+        # a singular K (e.g. a last row of zeros) cannot be inverted to cast rays
+        if not abs(np.linalg.det(self.K)) > 1e-12 * np.abs(self.K).max() ** 3:
+            raise InputError(f"camera {self.name!r}: K is singular (determinant "
+                             f"{np.linalg.det(self.K):.3g}); its last row should be [0, 0, 1]")
 
     # --- geometry -------------------------------------------------------------------------
     @property

@@ -284,9 +284,13 @@ class Capture:
         for key in ("bounds_min", "bounds_max"):
             if key in obj:
                 b = obj[key]
-                if not (isinstance(b, list) and len(b) == 3 and
-                        all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in b)):
-                    raise CaptureError(f"{where}: object.{key} must be a list of 3 numbers")
+                if not (isinstance(b, list) and len(b) == 3 and all(_is_number(x) for x in b)):
+                    raise CaptureError(f"{where}: object.{key} must be a list of 3 finite "
+                                       f"numbers, got {b!r:.80}")
+        if "bounds_min" in obj and "bounds_max" in obj and \
+                any(lo > hi for lo, hi in zip(obj["bounds_min"], obj["bounds_max"])):
+            raise CaptureError(f"{where}: object.bounds_min {obj['bounds_min']} exceeds "
+                               f"bounds_max {obj['bounds_max']}")
         if "surface" in obj and root is not None:
             safe_join(root, obj["surface"], f"{where}: object.surface")
         projector = doc.get("projector")

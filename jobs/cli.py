@@ -9,6 +9,7 @@ import json
 import os
 import sys
 import time
+import warnings
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -532,7 +533,8 @@ def main(argv=None):
                "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture,
                "sfm": _cmd_sfm}[args.command]
     # SIGTERM and SIGHUP end a run as Ctrl-C does: the same clean-up, nothing partial left
-    with interrupting_signals() as received:
+    with interrupting_signals() as received, warnings.catch_warnings():
+        warnings.showwarning = _show_warning
         try:
             code = handler(args, progress)
             sys.stdout.flush()  # a closed pipe shows here, not at exit
@@ -552,6 +554,16 @@ def main(argv=None):
             name = f" ({received[-1].name})" if received else ""
             print(f"scanlab: interrupted; no partial output was left{name}", file=sys.stderr)
             return 128 + (int(received[-1]) if received else 2)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None,
+                  _default=warnings.showwarning):
+    """Degraded input (:class:`ScanLabWarning`) as one line ``scanlab: warning: ...``."""
+    from ..core.errors import ScanLabWarning
+    if issubclass(category, ScanLabWarning):
+        print(f"scanlab: warning: {message}", file=sys.stderr)
+    else:
+        _default(message, category, filename, lineno, file, line)
 
 
 def _silence_stdout():

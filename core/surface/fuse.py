@@ -348,6 +348,8 @@ def align_files(source, target, out, method="point_to_plane", trim=0.9, max_dist
     from .register import align_pair
     src_d, src = _cloud_from_ply(source)
     _, tgt = _cloud_from_ply(target)
+    for path, cloud in ((source, src), (target, tgt)):
+        _check_has_shape(cloud.points, path)
     res = align_pair(src.points, tgt.points, src.normals, tgt.normals, coarse=coarse,
                      voxel_frac=voxel_frac, method=method, trim=trim, max_distance=max_distance)
     T = res.transform
@@ -356,6 +358,22 @@ def align_files(source, target, out, method="point_to_plane", trim=0.9, max_dist
     write_ply(out, pts, colors=src.colors, normals=nrm, faces=src_d.get("faces"),
               attributes=src.attributes)
     return T, res.rmse
+
+
+def _check_has_shape(points, path):
+    """Refuse a cloud whose points coincide or lie on one line: any rotation about it fits as
+    well, so the transform would be arbitrary."""
+    p = np.asarray(points, np.float64)
+    scale = float(np.abs(p).max()) if len(p) else 0.0
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False) if len(p) >= 2 else np.zeros(3)
+    # float32 PLY coordinates carry a relative rounding of 6e-8
+    tol = 1e-6 * max(scale, 1e-300) * np.sqrt(max(len(p), 1))
+    if len(p) < 3 or sv[0] <= tol:
+        raise InputError(f"{path}: its {len(p)} points all coincide; there is no shape to "
+                         "align (the transform would be arbitrary)")
+    if sv[1] <= 1e-5 * sv[0]:
+        raise InputError(f"{path}: its {len(p)} points lie on one line; the rotation about it "
+                         "cannot be found (the transform would be arbitrary)")
 
 
 def mesh_file(points_ply, method, out, estimate_missing_normals=False, **params):
