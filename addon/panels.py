@@ -130,6 +130,23 @@ class SCANLAB_PT_capture(_Panel, bpy.types.Panel):
         layout.prop(s, "capture_dir", text="")
         layout.prop(s, "overwrite")
         layout.operator("scanlab.capture", icon="RENDER_STILL")
+        _coverage(layout, context, s)
+
+
+def _coverage(layout, context, s):
+    """The share of the surface the panel's method can recover with the rig (predicted at the
+    last capture), and the hint."""
+    root = rigs.find_rig(context.scene)
+    raw = root.get(rigs.COVERAGE_PROP) if root is not None else None
+    if not raw:
+        return
+    cov = json.loads(raw).get(s.method)
+    if cov is None:
+        return
+    layout.label(text=f"Coverage of {s.method}: {cov['share'] * 100:.0f} % of the surface",
+                 icon="HIDE_OFF")
+    if cov["hint"]:
+        layout.label(text=cov["hint"].split(":", 1)[-1].strip())
 
 
 class SCANLAB_PT_reconstruct(_Panel, bpy.types.Panel):

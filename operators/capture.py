@@ -5,11 +5,13 @@ frame per timer tick, shows progress in the status bar and stops cleanly on Esc 
 left, scene restored).
 """
 
+import json
 import os
 
 import bpy
 
 from ..addon import capture as cap_mod, preferences, rigs
+from ..core import registry
 from ..core.errors import CancelledError, ScanLabError
 from .common import (abspath, claim_long_job, refused_while_busy, release_long_job,
                      report_error, status)
@@ -30,6 +32,7 @@ class SCANLAB_OT_capture(bpy.types.Operator):
     _steps = None
     _timer = None
     _folder = ""
+    _meta = None
 
     def _prepare(self, context):
         root = rigs.find_rig(context.scene)
@@ -43,6 +46,12 @@ class SCANLAB_OT_capture(bpy.types.Operator):
             raise ScanLabError("choose a capture folder (directory=... or the panel's folder)")
         folder = abspath(folder)
         overwrite = self.overwrite or (not self.directory and s.overwrite)
+        # coverage before the work: recorded in capture.json and shown by the capture panel
+        kind = rigs.rig_kind(root)
+        self._meta = {"coverage": rigs.predict_coverage(
+            root, {m.name: None for m in registry.methods(rig=kind)})}
+        root[rigs.COVERAGE_PROP] = json.dumps(
+            {k: {"share": v["share"], "hint": v["hint"]} for k, v in self._meta["coverage"].items()})
         return root, folder, overwrite
 
     def _done(self, context, folder):
@@ -56,7 +65,7 @@ class SCANLAB_OT_capture(bpy.types.Operator):
         try:
             root, folder, overwrite = self._prepare(context)
             with preferences.applied(context):
-                folder = cap_mod.capture_rig(root, folder, overwrite=overwrite)
+                folder = cap_mod.capture_rig(root, folder, overwrite=overwrite, meta=self._meta)
         except ScanLabError as err:
             return report_error(self, err)
         self._done(context, folder)
@@ -67,7 +76,8 @@ class SCANLAB_OT_capture(bpy.types.Operator):
             return self.execute(context)
         try:
             root, folder, overwrite = self._prepare(context)
-            self._steps = cap_mod.capture_steps(root, folder, overwrite=overwrite)
+            self._steps = cap_mod.capture_steps(root, folder, overwrite=overwrite,
+                                                meta=self._meta)
             if not claim_long_job(self, "a capture"):
                 return {"CANCELLED"}
             try:

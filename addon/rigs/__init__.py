@@ -43,6 +43,8 @@ GT_PROP = "scanlab_ground_truth"
 NAME_PROP = "scanlab_name"
 INDEX_PROP = "scanlab_index"
 DERIVED_PROP = "scanlab_derived"
+#: JSON of the last coverage prediction on the rig root (method -> share, hint): the panel's.
+COVERAGE_PROP = "scanlab_coverage"
 
 #: Width of the sensor every rig camera uses (mm); core/rigs.py states focal lengths against it.
 SENSOR_MM = 36.0

@@ -1,6 +1,7 @@
 """Operators headless (EXEC_DEFAULT): add_rig, capture, reconstruct, import_result; clean
 register / unregister of the development package."""
 
+import json
 import os
 
 import numpy as np
@@ -101,6 +102,15 @@ def captured(scene_with_object, tmp_path_factory):
 def test_capture(captured):
     assert os.path.isfile(os.path.join(captured, "capture.json"))
     assert bpy.context.scene.scanlab.capture_dir == captured
+    # the coverage of every method of the rig, predicted before the capture, recorded in the
+    # capture and kept on the rig for the capture panel
+    from scanlab.addon import rigs
+    meta = json.load(open(os.path.join(captured, "capture.json")))["meta"]
+    root = rigs.find_rig(bpy.context.scene)
+    kind = rigs.rig_kind(root)
+    names = {m.name for m in registry.methods(rig=kind)}
+    assert set(meta["coverage"]) == names
+    assert set(json.loads(root[rigs.COVERAGE_PROP])) == names
     with pytest.raises(RuntimeError, match="already exists"):
         bpy.ops.scanlab.capture(directory=captured)
     assert bpy.ops.scanlab.capture(directory=captured, overwrite=True) == {"FINISHED"}
