@@ -13,7 +13,8 @@ CPU / 1.7 of wall time).
 
 The grid: ``BENCH_DEFAULTS=subset`` (default: one representative object per family's
 weakness), ``full`` (every zoo object x every pair in :data:`PAIRS`; hours on 2 cores), or a
-comma-separated list of ``object:rig:method``. Run: ``make bench BENCH=defaults``.
+comma-separated list of ``object:rig:method``; ``BENCH_DEFAULTS_OUT`` another folder for the
+table. Run: ``make bench BENCH=defaults``.
 """
 
 import csv
@@ -26,7 +27,7 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-OUT = os.path.join(ROOT, "out", "bench_defaults")
+OUT = os.environ.get("BENCH_DEFAULTS_OUT") or os.path.join(ROOT, "out", "bench_defaults")
 
 #: (rig, method) -> the family's numbers at the defaults (issue 20): accuracy bound (% of the
 #: diagonal), completeness bound (%), normal error bound (deg), for the table's verdict.

@@ -248,8 +248,15 @@ register_needs("chrome_sphere", "light_dome", settings={"reference_spheres": Tru
 _ALL_ROUND = {"rings": (">=", 2), "elevation_deg": ("~", -30.0),
               "second_elevation_deg": ("~", 60.0), "views": ("~", 16)}
 _WHY_RINGS = "a ring below and one above see under the object and into its concavities"
-for _method in ("visual_hull", "space_carving", "pmvs", "plane_sweep"):
+for _method in ("visual_hull", "pmvs", "plane_sweep"):
     register_needs(_method, "ring", settings=_ALL_ROUND, why=_WHY_RINGS)
+# space carving on the cup: 6 rings of 10 from -45 to 80 deg at 128x96 reach 1.06 % / 90.3 %
+# (tests/blender/test_voxel_cup.py), three rings 5.2 % / 57 %
+register_needs("space_carving", "ring", settings={
+    "rings": (">=", 6), "elevation_deg": ("~", -45.0), "second_elevation_deg": ("~", 80.0),
+    "views": ("~", 10), "resolution_x": ("~", 128), "resolution_y": ("~", 96)},
+    why="six rings from -45 to 80 deg see every side of a concave object at 3 views within "
+        "60 deg")
 # voxel colouring orders voxels near to far: every camera above the object
 register_needs("voxel_coloring", "ring", settings={"rings": (">=", 2),
                                                    "second_elevation_deg": ("~", 60.0),
@@ -260,4 +267,7 @@ for _method in ("visual_hull", "space_carving", "voxel_coloring", "pmvs", "plane
     register_needs(_method, "turntable", settings={"second_ring": True,
                                                    "second_elevation_deg": ("~", 60.0)},
                    why="a second ring at 60 deg sees into concavities")
+register_needs("space_carving", "turntable", limit=(
+    "a turntable has two rings at most: on a cup-like object space carving stays short of "
+    "1.5 % / 90 % (the deep cup: 3.7 % / 64 %); --rig ring fits six rings for it"))
 del _method

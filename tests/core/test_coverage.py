@@ -250,6 +250,7 @@ def test_fit_rig_for_a_concave_object_on_a_ring():
                       "views": 16} and warnings == []
     settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {"views": 40})
     assert settings["views"] == 40 and "views" not in chosen and warnings == []
+    assert registry.fit_rig("space_carving", "ring", {})[1]["rings"] == 6
     settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {"rings": 1})
     assert settings["rings"] == 1 and "rings" not in chosen
     assert warnings == [f"rig ring: rings=1 was set by hand, kept; pmvs needs rings>=2 "
