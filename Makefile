@@ -35,6 +35,10 @@ test-core: setup
 test-blender: setup
 	$(PY) -m pytest -q -m blender $(PYTEST_ARGS)
 
+# deliberate breakages of the core, each run against its family's tests (not part of test)
+mutants: setup
+	$(PY) tools/mutants.py $(MUTANTS)
+
 bench: setup
 	$(PY) -m pip install -q -r bench/requirements.txt
 	@ldconfig -p | grep -q libusb-1.0 || { command -v apt-get >/dev/null && (apt-get install -y -q libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null)); } || echo "libusb-1.0-0 missing: the Open3D comparisons will be skipped"

@@ -80,10 +80,31 @@ def test_visual_hull_accuracy(pit, pit_hull):
     assert r["completeness"] > 0.85
 
 
+def _outside_silhouettes(cap, grid):
+    """Per camera, the share of the grid's occupied voxel centres that project outside its
+    silhouette (the ground-truth mask, at the nearest pixel)."""
+    pts = grid.centers()
+    out = []
+    for cam in cap.cameras:
+        uv, _ = cam.project(pts)
+        u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+        inside = (u >= 0) & (v >= 0) & (u < cam.width) & (v < cam.height)
+        mask = cap.gt(cam.name, "mask")
+        inside[inside] = mask[v[inside], u[inside]]
+        out.append(1.0 - inside.mean())
+    return np.array(out)
+
+
 def test_visual_hull_classic_is_inside_conservative(pit, pit_hull):
-    g2 = _run("visual_hull", pit[1], resolution=96, conservative=False, colors=False)
+    cap = pit[1]
+    g2 = _run("visual_hull", cap, resolution=96, conservative=False, colors=False)
     assert not np.any(g2.occupancy & ~pit_hull.occupancy)
     assert g2.occupancy.sum() < pit_hull.occupancy.sum()
+    # the classic hull is the intersection of every camera's cone: its voxel centres project
+    # into every silhouette, exactly (measured: none outside any of the 24; with the last
+    # view left out, 0.06 % of them fall outside its silhouette)
+    outside = _outside_silhouettes(cap, g2)
+    assert np.all(outside == 0), outside
 
 
 @pytest.fixture(scope="module")

@@ -165,3 +165,25 @@ def test_unrectified_pair_is_detected(ssd, cones):
         ssd.pair(left, right, 0, 63, ssd.resolve({}))
     # the real, rectified pair passes the same check
     ssd.pair(left, cones["right"], 0, 63, ssd.resolve({"window": 3}))
+
+
+def test_triangulate_rectified_inverts_the_projection():
+    """Points triangulated from a disparity image project back, through the pinhole model of
+    core.camera, to their pixel in the left view and to the pixel shifted by the disparity in
+    the right view (a translation of the baseline along x)."""
+    from scanlab.core.camera import Camera, intrinsics
+    from scanlab.core.stereo.triangulate import triangulate_rectified
+    H, W, f, b = 30, 40, 50.0, 0.2
+    K = intrinsics(W, H, f)
+    left = Camera("left", W, H, K, np.eye(3), np.zeros(3))
+    right = Camera("right", W, H, K, np.eye(3), np.array([-b, 0.0, 0.0]))
+    disp = np.random.default_rng(0).uniform(2.0, 20.0, (H, W))
+    pts = triangulate_rectified(disp, f, b, K[0, 2], K[1, 2]).reshape(-1, 3)
+    v, u = np.mgrid[0:H, 0:W]
+    uv_l, z = left.project(pts)
+    uv_r, _ = right.project(pts)
+    # to float32 depth precision (measured 1.1e-6 px, 6e-8 relative)
+    np.testing.assert_allclose(uv_l, np.stack([u.ravel(), v.ravel()], 1), atol=1e-5)
+    np.testing.assert_allclose(uv_r, np.stack([u.ravel() - disp.ravel(), v.ravel()], 1),
+                               atol=1e-5)
+    np.testing.assert_allclose(z, f * b / disp.ravel(), rtol=1e-6)
