@@ -79,13 +79,13 @@ def check_pair(left, right, min_disparity, max_disparity, check_rectified=True):
 
 def _u8(a):
     g = a if a.ndim == 2 else a.mean(axis=2)
-    lo, hi = np.percentile(g, [0.5, 99.5])
+    lo, hi = np.percentile(g.ravel()[::7], [0.5, 99.5])     # a sample: no full sort
     if hi <= lo:
         lo, hi = float(g.min()), float(g.max())
     return np.clip((g - lo) * (255.0 / max(hi - lo, 1e-12)), 0, 255).astype(np.uint8)
 
 
-def vertical_disparity(left, right, max_features=800):
+def vertical_disparity(left, right, max_features=500):
     """Median vertical offset |y_left - y_right| of matched ORB features.
 
     Returns
@@ -100,11 +100,11 @@ def vertical_disparity(left, right, max_features=800):
     if min(a.shape) < 32:
         return 0.0, 0
     scale = 1.0
-    while a.size > 400_000:            # features of a reduced copy suffice
+    while a.size > 150_000:            # features of a reduced copy suffice
         a = cv2.pyrDown(a)
         b = cv2.pyrDown(b)
         scale *= 2.0
-    orb = cv2.ORB_create(nfeatures=max_features, edgeThreshold=15, patchSize=15)
+    orb = cv2.ORB_create(nfeatures=max_features, nlevels=4, edgeThreshold=15, patchSize=15)
     ka, da = orb.detectAndCompute(a, None)
     kb, db = orb.detectAndCompute(b, None)
     if da is None or db is None or len(ka) < 8 or len(kb) < 8:

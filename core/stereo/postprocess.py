@@ -222,29 +222,98 @@ def fill_occlusions(disp, mode="background"):
     return out
 
 
+def _sorting_network(n):
+    """Comparator pairs (i, j), i < j, of Batcher's odd-even merge sort of n inputs (a power
+    of two): after ``a[i], a[j] = min, max`` for each pair in order, ``a`` is sorted."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return np.array(pairs, np.int64).reshape(-1, 2)
+
+
+#: Windows up to this size take the sorting network (larger ones sort per pixel).
+_NETWORK_SIZE = 7
+_NETWORKS = {}
+
+
+def _network(size):
+    n = 1
+    while n < size * size:
+        n *= 2
+    if n not in _NETWORKS:
+        _NETWORKS[n] = _sorting_network(n)
+    return _NETWORKS[n]
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def _median(d, r, out):
+def _median(d, r, net, out):
+    """Median of the finite values in each (2r+1)^2 window. Pixels whose window is whole and
+    finite go through the sorting network ``net`` (vectorised across the row: one min and
+    one max per comparator for all pixels at once); the others (borders, windows with NaN)
+    insertion-sort their finite values."""
     H, W = d.shape
+    k = 2 * r + 1
+    n = k * k
+    npad = 1
+    while npad < n:
+        npad *= 2
+    use_net = net.shape[0] > 0
     for y in prange(H):
-        buf = np.empty((2 * r + 1) * (2 * r + 1), np.float32)
+        buf = np.empty(n, np.float32)
+        full = np.zeros(W, np.bool_)
+        if use_net and r <= y < H - r and W > 2 * r:
+            v = np.empty((npad, W), np.float32)
+            m = W - 2 * r
+            ok = full[r:W - r]
+            ok[:] = True
+            for i in range(n):
+                src = d[y + i // k - r, i % k:i % k + m]
+                dst = v[i, r:W - r]
+                for x in range(m):
+                    e = src[x]
+                    dst[x] = e
+                    ok[x] &= np.isfinite(e)
+            for i in range(n, npad):
+                v[i, :] = np.inf
+            for c in range(net.shape[0]):
+                # slices and loops from 0 (a runtime loop start keeps numba's negative-index
+                # wraparound in the loop, which stops it vectorising)
+                a = v[net[c, 0], r:W - r]
+                b = v[net[c, 1], r:W - r]
+                for x in range(m):
+                    p = a[x]
+                    q = b[x]
+                    a[x] = p if p < q else q
+                    b[x] = q if p < q else p
+            out[y, r:W - r] = v[n // 2, r:W - r]
         for x in range(W):
+            if full[x]:
+                continue
             if not np.isfinite(d[y, x]):
                 out[y, x] = d[y, x]
                 continue
             # insertion sort of the valid window values (at most (2r+1)^2, no allocation)
-            n = 0
+            cnt = 0
             for yy in range(max(0, y - r), min(H, y + r + 1)):
                 for xx in range(max(0, x - r), min(W, x + r + 1)):
-                    v = d[yy, xx]
-                    if np.isfinite(v):
-                        i = n
-                        while i > 0 and buf[i - 1] > v:
+                    e = d[yy, xx]
+                    if np.isfinite(e):
+                        i = cnt
+                        while i > 0 and buf[i - 1] > e:
                             buf[i] = buf[i - 1]
                             i -= 1
-                        buf[i] = v
-                        n += 1
-            out[y, x] = buf[n // 2] if n % 2 == 1 else (np.float32(0.5) *
-                                                        (buf[n // 2 - 1] + buf[n // 2]))
+                        buf[i] = e
+                        cnt += 1
+            out[y, x] = buf[cnt // 2] if cnt % 2 == 1 else (np.float32(0.5) *
+                                                            (buf[cnt // 2 - 1] + buf[cnt // 2]))
 
 
 def median_filter(disp, size=3):
@@ -263,7 +332,8 @@ def median_filter(disp, size=3):
     if size % 2 == 0:
         raise InputError(f"median filter size must be odd, got {size}")
     out = np.empty_like(d)
-    _median(d, size // 2, out)
+    net = _network(size) if size <= _NETWORK_SIZE else np.zeros((0, 2), np.int64)
+    _median(d, size // 2, net, out)
     return out
 
 

@@ -41,37 +41,43 @@ _BIG = 16000
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _luminance(img, out):
-    H, W, C = img.shape
-    for y in prange(H):
+def _luminance(left, right, out):
+    """out[0], out[1]: Rec. 709 luminance of (H, W, 3) images (channel mean otherwise)."""
+    H, W, C = left.shape
+    for i in prange(2 * H):
+        img = left if i < H else right
+        y = i % H
         for x in range(W):
             if C == 3:
-                out[y, x] = (np.float32(0.2126) * img[y, x, 0] + np.float32(0.7152) *
-                             img[y, x, 1] + np.float32(0.0722) * img[y, x, 2])
+                out[i // H, y, x] = (np.float32(0.2126) * img[y, x, 0] + np.float32(0.7152) *
+                                     img[y, x, 1] + np.float32(0.0722) * img[y, x, 2])
             else:
                 s = np.float32(0.0)
                 for c in range(C):
                     s += img[y, x, c]
-                out[y, x] = s / np.float32(C)
+                out[i // H, y, x] = s / np.float32(C)
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def _census(gp, ry, rx, out):
-    """(H, W) uint32 census codes of the edge-padded gray image ``gp`` (H + 2 ry, W + 2 rx):
-    bit set where the neighbour is darker than the centre (at most 32 neighbours)."""
-    H, W = out.shape
-    for y in prange(H):
+    """(2, H, W) uint32 census codes of the two edge-padded gray images ``gp`` (2, H + 2 ry,
+    W + 2 rx): bit set where the neighbour is darker than the centre (at most 32
+    neighbours)."""
+    _, H, W = out.shape
+    for i in prange(2 * H):
+        j = i // H
+        y = i % H
         code = np.zeros(W, np.uint32)
-        ctr = gp[y + ry, rx:rx + W]
+        ctr = gp[j, y + ry, rx:rx + W]
         for dy in range(-ry, ry + 1):
             for dx in range(-rx, rx + 1):
                 if dy == 0 and dx == 0:
                     continue
-                row = gp[y + ry + dy, rx + dx:rx + dx + W]
+                row = gp[j, y + ry + dy, rx + dx:rx + dx + W]
                 for x in range(W):
                     code[x] = (code[x] << np.uint32(1)) | np.uint32(row[x] < ctr[x])
         for x in range(W):
-            out[y, x] = code[x]
+            out[j, y, x] = code[x]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -153,13 +159,12 @@ def census_cost(left_gray, right_gray, min_disparity, max_disparity, census_wind
         the image repeat the first column.
     """
     r = int(census_window) // 2
-    g = [np.pad(np.ascontiguousarray(a, np.float32), r, mode="edge")
-         for a in (left_gray, right_gray)]
+    g = np.stack([np.pad(np.ascontiguousarray(a, np.float32), r, mode="edge")
+                  for a in (left_gray, right_gray)])
     H, W = left_gray.shape
-    cl = np.empty((H, W), np.uint32)
-    cr = np.empty((H, W), np.uint32)
-    _census(g[0], r, r, cl)
-    _census(g[1], r, r, cr)
+    codes = np.empty((2, H, W), np.uint32)
+    _census(g, r, r, codes)
+    cl, cr = codes[0], codes[1]
     dmin = int(min_disparity)
     D = int(max_disparity) - dmin + 1
     P = max(abs(int(min_disparity)), abs(int(max_disparity))) + 1
@@ -290,12 +295,16 @@ def _aggregate(C, g, P1, P2, edge, diagonals, S_down, S_up):
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _select(Sa, Sb, dmin, uniqueness, subpixel, disp, disp_r):
-    """Left winner (sub-pixel, NaN when not unique) and integer right winner of Sa + Sb.
+def _select(Sa, Sb, dmin, uniqueness, subpixel, tol, disp, disp_r, disp_lr):
+    """Left winner (sub-pixel, NaN when not unique) and integer right winner of Sa + Sb, and
+    (``tol`` >= 0) the left winner after the left-right check of each row (NaN where the
+    right winner at x - d differs by more than ``tol``; as :func:`.postprocess.lr_check`).
 
     Winners are found as the minimum of ``(cost << 12) | label`` (one int32 min per label,
     ties to the smaller label); the right view's winner of right pixel xr is the minimum of
-    the same packed values along the diagonal x = xr + dmin + k of the left costs.
+    the same packed values along the diagonal x = xr + dmin + k of the left costs. Every
+    loop starts at 0 over a slice (a runtime start keeps numba's negative-index wraparound
+    in the loop and stops it vectorising).
     """
     H, W, D = Sa.shape
     u = np.int32(100 - uniqueness)
@@ -304,13 +313,11 @@ def _select(Sa, Sb, dmin, uniqueness, subpixel, disp, disp_r):
         s = np.empty(D, np.int32)
         rbest = np.full(W, top, np.int32)
         for x in range(W):
-            a = Sa[y, x]
-            b = Sb[y, x]
             bi = top
             for k in range(D):
-                v = np.int32(a[k]) + np.int32(b[k])
+                v = np.int32(Sa[y, x, k]) + np.int32(Sb[y, x, k])
                 s[k] = v
-                bi = min(bi, (v << 12) | k)
+                bi = min(bi, np.int32((v << 12) | k))
             bk = bi & 4095
             bc = bi >> 12
             ok = True
@@ -319,7 +326,7 @@ def _select(Sa, Sb, dmin, uniqueness, subpixel, disp, disp_r):
                 m2 = top
                 for k in range(D):
                     v = s[k] if (k < bk - 1 or k > bk + 1) else top
-                    m2 = min(m2, v)
+                    m2 = np.int32(min(m2, v))
                 ok = m2 == top or m2 * u >= bc * 100
             d = np.float32(dmin + bk)
             if subpixel and 0 < bk < D - 1:
@@ -329,16 +336,30 @@ def _select(Sa, Sb, dmin, uniqueness, subpixel, disp, disp_r):
                 if den > 0:
                     d += np.float32(cm - cp) / np.float32(2 * den)
             disp[y, x] = d if ok else np.float32(np.nan)
-            # right pixel xr = x - dmin - k for k in [k0, k1)
+            # right pixels xr = x - dmin - k for k in [k0, k1), xr decreasing with k
             k0 = max(0, x - dmin - W + 1)
             k1 = min(D, x - dmin + 1)
-            base = x - dmin
-            for k in range(k0, k1):
-                xr = base - k
-                rbest[xr] = min(rbest[xr], (s[k] << 12) | k)
+            n = k1 - k0
+            if n <= 0:
+                continue
+            sk = s[k0:k1]
+            seg = rbest[x - dmin - k1 + 1:x - dmin - k0 + 1]     # seg[n - 1 - t]: k = k0 + t
+            for t in range(n):
+                j = n - 1 - t
+                seg[j] = min(seg[j], np.int32((sk[t] << 12) | (k0 + t)))
         for xr in range(W):
             v = rbest[xr]
             disp_r[y, xr] = np.float32(dmin + (v & 4095)) if v < top else np.float32(np.nan)
+        if tol >= 0:
+            for x in range(W):
+                d = disp[y, x]
+                disp_lr[y, x] = np.nan
+                if np.isfinite(d):
+                    xr = int(np.floor(x - d + 0.5))
+                    if 0 <= xr < W:
+                        e = disp_r[y, xr]
+                        if np.isfinite(e) and abs(e - d) <= tol:
+                            disp_lr[y, x] = d
 
 
 # --------------------------------------------------------------------------------------------
@@ -413,7 +434,7 @@ def match(left, right, min_disparity, max_disparity, params=None, progress=None,
     check_allocation("SGM cost volumes", (H, W, D), 5,
                      "use a smaller image or a narrower disparity range")
     report(progress, 0.0, "census")
-    gl, gr = (_gray(a) for a in (L, R))
+    gl, gr = _gray_pair(L, R)
     C = census_cost(gl, gr, dmin, dmax, p["census_window"], p["window"])
     bits = p["census_window"] ** 2 - 1
     scale = 4 if p["window"] > 1 else 1
@@ -432,19 +453,25 @@ def match(left, right, min_disparity, max_disparity, params=None, progress=None,
     report(progress, 0.8, "winner-take-all")
     disp = np.empty((H, W), np.float32)
     disp_r = np.empty((H, W), np.float32)
-    _select(S_down, S_up, dmin, float(p["uniqueness"]), bool(p["subpixel"]), disp, disp_r)
+    disp_lr = np.empty((H, W), np.float32)
+    tol = float(p["lr_tolerance"]) if p["lr_check"] else -1.0
+    _select(S_down, S_up, dmin, float(p["uniqueness"]), bool(p["subpixel"]), tol, disp, disp_r,
+            disp_lr)
     del S_down, S_up
-    out = finish(disp, disp_r, p, L, R, dmin, dmax, subrange(progress, 0.9, 1.0), cancelled)
+    # the left-right check ran row by row in _select
+    out = finish(disp_lr if p["lr_check"] else disp, None, dict(p, lr_check=False), L, R, dmin,
+                 dmax, subrange(progress, 0.9, 1.0), cancelled)
     report(progress, 1.0, "done")
     return out, {"disp_raw": disp, "disp_right": disp_r, "p1": p1, "p2": p2}
 
 
-def _gray(a):
-    if a.ndim == 2:
-        return np.ascontiguousarray(a, np.float32)
-    out = np.empty(a.shape[:2], np.float32)
-    _luminance(np.ascontiguousarray(a, np.float32), out)
-    return out
+def _gray_pair(L, R):
+    """Luminance (H, W) float32 of both images (one parallel call for colour pairs)."""
+    if L.ndim == 2:
+        return (np.ascontiguousarray(L, np.float32), np.ascontiguousarray(R, np.float32))
+    both = np.empty((2,) + L.shape[:2], np.float32)
+    _luminance(np.ascontiguousarray(L, np.float32), np.ascontiguousarray(R, np.float32), both)
+    return both[0], both[1]
 
 
 def pair(left, right, min_disparity, max_disparity, params=None, progress=None,

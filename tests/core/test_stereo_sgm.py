@@ -16,7 +16,7 @@ from scanlab.core import registry
 from scanlab.core.errors import InputError
 from scanlab.core.stereo import sgm
 from scanlab.core.stereo.evaluate import bad_pixel_rate, load_middlebury
-from scanlab.core.stereo.postprocess import fill_occlusions
+from scanlab.core.stereo.postprocess import fill_occlusions, lr_check
 
 # name, right image, threshold, disparities, bound on sgm's rate (measured sgm rate,
 # SGBM raw / filled at the time of writing, in %)
@@ -123,7 +123,7 @@ def test_selection_matches_argmin():
     Sb = rng.integers(0, 300, (H, W, D)).astype(np.uint16)
     disp = np.empty((H, W), np.float32)
     disp_r = np.empty((H, W), np.float32)
-    sgm._select(Sa, Sb, dmin, 0.0, False, disp, disp_r)
+    sgm._select(Sa, Sb, dmin, 0.0, False, -1.0, disp, disp_r, disp.copy())
     S = Sa.astype(np.int64) + Sb
     np.testing.assert_array_equal(disp, dmin + S.argmin(axis=2))
     for y in range(H):
@@ -132,8 +132,13 @@ def test_selection_matches_argmin():
             want = dmin + ks[int(np.argmin([S[y, xr + dmin + k, k] for k in ks]))] if ks \
                 else np.nan
             np.testing.assert_equal(disp_r[y, xr], want)
+    # the left-right check fused into the selection is lr_check's
+    disp_lr = np.empty((H, W), np.float32)
+    sgm._select(Sa, Sb, dmin, 0.0, True, 1.0, disp, disp_r, disp_lr)
+    np.testing.assert_array_equal(disp_lr, lr_check(disp, disp_r, 1.0))
+    assert np.isnan(disp_lr).any() and np.isfinite(disp_lr).any()
     # uniqueness: a pixel whose runner-up (outside +-1) is within 50 % is dropped
-    sgm._select(Sa, Sb, dmin, 50.0, False, disp, disp_r)
+    sgm._select(Sa, Sb, dmin, 50.0, False, -1.0, disp, disp_r, disp.copy())
     srt = np.sort(S, axis=2)
     for y in range(H):
         for x in range(W):
