@@ -39,7 +39,7 @@ PARTS_5_2 = [("ViewLayer.Combined", ["ViewLayer.Combined.R", "ViewLayer.Combined
              ("ViewLayer.Object Index", ["ViewLayer.Object Index.X"])]
 
 
-# --- image format settings ----------------------------------------------------------------------
+# --- image format settings --------------------------------------------------------------------
 def test_use_exr_on_this_blender_writes_float_exr_and_puts_the_users_format_back():
     im = bpy.context.scene.render.image_settings
     if hasattr(im, "media_type"):
@@ -94,10 +94,11 @@ def test_use_exr_without_media_type_sets_the_file_format_alone():
         ("PNG", "RGBA", "8", "DWAA")
 
 
-# --- multilayer EXR pass names ------------------------------------------------------------------
+# --- multilayer EXR pass names ----------------------------------------------------------------
 def _planes(channels, h=3, w=4):
     """(H, W, C) with channel c = c + 1 everywhere, so each value says which channel it was."""
-    return np.broadcast_to(np.arange(1, len(channels) + 1, dtype=np.float32), (h, w, len(channels)))
+    values = np.arange(1, len(channels) + 1, dtype=np.float32)
+    return np.broadcast_to(values, (h, w, len(channels)))
 
 
 def test_exr_passes_of_the_4_5_layout_one_part_with_every_channel():
@@ -169,7 +170,7 @@ def test_multilayer_render_of_this_blender_has_every_ground_truth_pass(tmp_path,
                                atol=1e-4)
 
 
-# --- OpenImageIO ----------------------------------------------------------------------------------
+# --- OpenImageIO ------------------------------------------------------------------------------
 def test_openimageio_is_found_in_blenders_own_python_when_not_on_sys_path(monkeypatch):
     sites = compat.python_site_packages()
     assert sites, bpy.utils.system_resource("PYTHON")
@@ -190,7 +191,7 @@ def test_a_blender_without_openimageio_gets_one_line_naming_it(monkeypatch, tmp_
     assert os.fspath(tmp_path) in str(err.value)
 
 
-# --- node trees -------------------------------------------------------------------------------------
+# --- node trees -------------------------------------------------------------------------------
 def test_node_tree_of_new_materials_worlds_and_lights_without_deprecation_warnings():
     import warnings
     blocks = (bpy.data.materials.new("compat m"), bpy.data.worlds.new("compat w"),

@@ -27,7 +27,8 @@ def test_missing_dependency_gives_one_line_and_registers_only_the_preferences(mo
         lines = err.strip().splitlines()
         assert len(lines) == 1 and out == "", (out, err)
         assert re.fullmatch(r"ScanLab: no-such-package is not in Blender's Python; install the "
-                            r"self-contained scanlab-0\.1\.0-linux_x64\.zip .*", lines[0]), lines
+                            r"self-contained scanlab-0\.1\.0-(linux|windows|macos)_(x64|arm64)"
+                            r"\.zip .*", lines[0]), lines
         assert _names() == ([], [], False)  # no operator, panel or property
         from scanlab.addon import preferences
         assert preferences.SCANLAB_AP_preferences.is_registered  # shows the line
