@@ -59,6 +59,42 @@ def check_allocation(what, shape, itemsize, hint=""):
     return need
 
 
+#: Working memory a run needs per pixel of its largest image besides the images themselves
+#: (rectified copies, grey and gradient images, per-pixel costs, the result and its masks):
+#: 16 float32 arrays. A floor: the method's volumes are checked on top (check_allocation).
+RUN_BYTES_PER_PIXEL = 64
+
+
+def check_run(what, image_shapes, channels=3):
+    """Refuse a run whose images and per-pixel working memory already exceed the limit, before
+    any work starts (the method's own volume checks follow).
+
+    Parameters
+    ----------
+    what : str
+        The run, for the message ("ssd on capture cap/").
+    image_shapes : iterable of (H, W)
+        Every image the run reads (all frames), in pixels.
+    channels : int
+        Channels per image as decoded (float32).
+
+    Returns
+    -------
+    int
+        The estimate in bytes.
+    """
+    shapes = [(int(h), int(w)) for h, w in image_shapes]
+    images = sum(h * w for h, w in shapes) * int(channels) * 4
+    work = max((h * w for h, w in shapes), default=0) * RUN_BYTES_PER_PIXEL
+    need, limit = images + work, limit_bytes()
+    if need > limit:
+        raise MemoryLimitError(
+            f"{what} needs at least {_megabytes(need)} ({len(shapes)} image(s) "
+            f"{_megabytes(images)}, working arrays {_megabytes(work)}), over the limit of "
+            f"{_megabytes(limit)}; use smaller images (or raise SCANLAB_MEMORY_LIMIT_MB)")
+    return need
+
+
 def _megabytes(nbytes):
     """'12 MB', '0.25 MB' or '3 KB': a size readable at every scale."""
     mb = nbytes / 1024 ** 2

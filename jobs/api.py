@@ -68,6 +68,8 @@ def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progres
         pairs = ", ".join(x.name for x in registry.methods() if x.pair is not None)
         raise RegistryError(f"method {method!r} is not a two-view stereo method; use one of {pairs}")
     left, right = _as_image(left, "left image"), _as_image(right, "right image")
+    memory.check_run(f"stereo {method}", [left.shape[:2], right.shape[:2]],
+                     left.shape[2] if left.ndim == 3 else 1)
     for name, v in (("min_disparity", min_disparity), ("max_disparity", max_disparity)):
         try:
             ok = not isinstance(v, (bool, str)) and float(v).is_integer()
@@ -274,6 +276,7 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     m = registry.get(method)
     m.check_rig(cap.rig)
     values = m.resolve(_mapping(params, "params"))
+    _check_run_memory(cap, f"{m.name} on {capture_dir}")
     fuse_params = _mapping(fuse_params, "fuse_params")
     from .fused_scan import fuse_and_save, resolve_options
     options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
@@ -325,12 +328,19 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     if estimate_focal and focal_px is not None:
         params.setdefault("focal_px", focal_px)
     values = m.resolve(params)
+    _check_run_memory(cap, f"{m.name} on {images_dir}")
     with atomic_folder(out, overwrite=overwrite, what="output folder",
                        inputs=[images_dir]) as tmp:
         summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
     summary["out"] = os.path.abspath(out)
     summary["frames"] = len(cap.frames)
     return summary
+
+
+def _check_run_memory(cap, what):
+    """The run's images and working arrays against the memory limit, before any work."""
+    sizes = {c.name: (c.height, c.width) for c in cap.cameras}
+    memory.check_run(what, [sizes[fr["camera"]] for fr in cap.frames if fr.get("camera") in sizes])
 
 
 def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=None):

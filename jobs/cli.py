@@ -237,6 +237,10 @@ def _parser():
                    "(default: one per core; 0: no Dask, one task after another)")
     s.add_argument("--force", action="store_true", help="replace outputs that exist from other "
                    "inputs (up-to-date outputs are skipped anyway)")
+    s.add_argument("--max-runs", type=int, metavar="N", help="most runs the plan may expand to "
+                   "(default 1000)")
+    s.add_argument("--allow-absolute-paths", action="store_true", help="object paths and globs "
+                   "may lead outside the plan's folder")
     return p
 
 
@@ -504,7 +508,8 @@ def _cmd_demo(args, progress):
 def _cmd_batch(args, progress):
     from .batch import run_plan
     rows = run_plan(args.plan, args.out, scheduler=args.scheduler, workers=args.workers,
-                    force=args.force, progress=progress)
+                    force=args.force, progress=progress, max_runs=args.max_runs,
+                    allow_absolute=args.allow_absolute_paths)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "cached", "failed")}
     print(f"batch: {len(rows)} runs: {counts['done']} done, {counts['cached']} up to date, "
           f"{counts['failed']} failed; {os.path.join(args.out, 'summary.csv')}, "

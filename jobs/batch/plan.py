@@ -18,6 +18,10 @@ _OBJECT_KEYS = {"path", "name", "object", "label"}
 _RIG_KEYS = {"kind", "label", "resolution", "samples"}
 _METHOD_KEYS = {"name", "grid", "label", "rigs"}
 _MESH_EXTS = (".obj", ".ply", ".stl", ".glb", ".gltf", ".blend")
+#: Most runs a plan may expand to (objects x rigs x method grids) unless ``max_runs`` says
+#: otherwise (``scanlab batch --max-runs N``): a grid typed wrong should not become days of
+#: renders or gigabytes of task lists. Captures count against it too.
+DEFAULT_MAX_RUNS = 1000
 
 
 def _safe_label(text):
@@ -76,7 +80,21 @@ def _check_keys(entry, allowed, where, extra_ok=False):
                              f"{', '.join(sorted(allowed))}")
 
 
-def _plan_objects(path, entries, root):
+def _inside(root, path):
+    root = os.path.realpath(root)
+    return os.path.commonpath([root, os.path.realpath(path)]) == root
+
+
+def _glob_base(pattern):
+    """The folder a glob starts from: its components before the first one with magic."""
+    parts = pattern.split(os.sep)
+    for i, part in enumerate(parts):
+        if glob.has_magic(part):
+            return os.sep.join(parts[:i]) or os.sep
+    return os.path.dirname(pattern)
+
+
+def _plan_objects(path, entries, root, max_runs, allow_absolute):
     objects = []
     for i, e in enumerate(entries):
         where = _where(path, "objects", i, e if isinstance(e, dict) else {})
@@ -93,11 +111,31 @@ def _plan_objects(path, entries, root):
                             "object_name": None, "digest": f"asset:{name}"})
             continue
         pattern = e["path"]
-        if not isinstance(pattern, str) or not pattern:
+        if not isinstance(pattern, str) or not pattern or "\0" in pattern:
             raise InputError(f"{where}: path must be a file name or glob string")
-        full = os.path.join(root, os.path.expanduser(pattern))
-        files = sorted(glob.glob(full, recursive=True)) if glob.has_magic(full) else [full]
-        files = [f for f in files if os.path.splitext(f)[1].lower() in _MESH_EXTS]
+        full = os.path.normpath(os.path.join(root, os.path.expanduser(pattern)))
+        outside = f"{where}: {pattern!r} leads outside the plan's folder {root}; object " \
+                  "paths are relative to it (pass --allow-absolute-paths, " \
+                  "allow_absolute=True, to read objects elsewhere)"
+        if glob.has_magic(full):
+            if not allow_absolute and not _inside(root, _glob_base(full)):
+                raise InputError(outside)  # before walking: "/**/*" would read everything
+            files, budget = [], max_runs - len(objects)
+            for f in glob.iglob(full, recursive=True):
+                if os.path.splitext(f)[1].lower() not in _MESH_EXTS:
+                    continue
+                if not allow_absolute and not _inside(root, f):
+                    continue  # a symbolic link out of the folder: not the plan's to read
+                files.append(f)
+                if len(files) > budget:
+                    raise InputError(f"{where}: {pattern!r} matches more than {budget} object "
+                                     f"files, over the plan's limit of {max_runs} runs "
+                                     "(raise it with --max-runs N)")
+            files.sort()
+        else:
+            if not allow_absolute and not _inside(root, full):
+                raise InputError(outside)
+            files = [full] if os.path.splitext(full)[1].lower() in _MESH_EXTS else []
         if not files:
             raise InputError(f"{where}: {pattern!r} matches no object file ({', '.join(_MESH_EXTS)}"
                              f") under {root}; paths are relative to the plan's folder")
@@ -146,7 +184,7 @@ def _plan_rigs(path, entries):
     return rigs
 
 
-def _plan_methods(path, entries, rigs):
+def _plan_methods(path, entries, rigs, max_runs, n_objects):
     runs = []  # (rig label, method, folder, given params, resolved values)
     for i, e in enumerate(entries):
         where = _where(path, "methods", i, e if isinstance(e, dict) else {})
@@ -183,6 +221,16 @@ def _plan_methods(path, entries, rigs):
                              f"({', '.join(r['kind'] for r in rigs) or 'none'}); it works with "
                              f"rig {', '.join(m.rigs)}")
         keys = list(grid)
+        size = len(fits) * n_objects
+        for k in keys:
+            size *= len(grid[k])
+        total = len(runs) * n_objects + size
+        if total > max_runs:  # counted before the grid is expanded
+            raise InputError(f"{where}: the plan expands to {total} runs or more ({n_objects} "
+                             f"object(s) x {len(fits)} rig(s) x grid "
+                             f"{' x '.join(str(len(grid[k])) for k in keys) or '1'} here), over "
+                             f"its limit of {max_runs}; shrink the grid or raise the limit "
+                             "with --max-runs N (max_runs=N)")
         for combo in itertools.product(*(grid[k] for k in keys)):
             given = dict(fixed, **dict(zip(keys, combo)))
             try:
@@ -209,7 +257,7 @@ def _unique(labels, path, table, what, hint='give one of them a label = "..."'):
         seen[label] = w
 
 
-def load_plan(path):
+def load_plan(path, max_runs=DEFAULT_MAX_RUNS, allow_absolute=False):
     """Read and check a plan file; nothing is rendered.
 
     Parameters
@@ -217,6 +265,11 @@ def load_plan(path):
     path : str
         A TOML file with ``[[objects]]``, ``[[rigs]]`` and ``[[methods]]`` tables (see the
         module docstring). Relative object paths are relative to the plan's folder.
+    max_runs : int
+        Most runs (and captures) the plan may expand to (:data:`DEFAULT_MAX_RUNS`).
+    allow_absolute : bool
+        Object paths and globs may lead outside the plan's folder (absolute paths, ``..``,
+        symbolic links); otherwise they are refused (globs before any folder is walked).
 
     Returns
     -------
@@ -233,6 +286,9 @@ def load_plan(path):
         method that fits no rig of the plan, two entries writing to the same folder.
     """
     import tomllib
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise InputError(f"the plan's maximum number of runs must be a positive integer, got "
+                         f"{max_runs!r}")
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
@@ -252,9 +308,13 @@ def load_plan(path):
         if not isinstance(doc.get(table), list) or not doc[table]:
             raise InputError(f"{path}: the plan needs at least one [[{table}]] entry")
     root = os.path.dirname(os.path.abspath(path))
-    objects = _plan_objects(path, doc["objects"], root)
+    objects = _plan_objects(path, doc["objects"], root, max_runs, allow_absolute)
     rigs = _plan_rigs(path, doc["rigs"])
-    method_runs = _plan_methods(path, doc["methods"], rigs)
+    if len(objects) * len(rigs) > max_runs:
+        raise InputError(f"{path}: {len(objects)} object(s) x {len(rigs)} rig(s) are "
+                         f"{len(objects) * len(rigs)} captures, over the plan's limit of "
+                         f"{max_runs} runs; raise it with --max-runs N")
+    method_runs = _plan_methods(path, doc["methods"], rigs, max_runs, len(objects))
     captures, runs = [], []
     for o in objects:
         for r in rigs:

@@ -61,7 +61,8 @@ def _clean_partials(out, plan):
             shutil.rmtree(p, ignore_errors=True)
 
 
-def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None, log=None):
+def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None, log=None,
+             max_runs=None, allow_absolute=False):
     """Run every capture and method run of a plan; write ``out/summary.csv`` and ``.html``.
 
     Parameters
@@ -83,6 +84,10 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
         Tasks done so far.
     log : callable(str), optional
         Where the cluster and dashboard addresses go (default: print).
+    max_runs : int, optional
+        Most runs the plan may expand to (default :data:`.plan.DEFAULT_MAX_RUNS`).
+    allow_absolute : bool
+        Object paths and globs may lead outside the plan's folder.
 
     Returns
     -------
@@ -92,7 +97,9 @@ def run_plan(plan, out, scheduler=None, workers=None, force=False, progress=None
     """
     log = log or print
     if not isinstance(plan, dict):
-        plan = load_plan(plan)
+        from .plan import DEFAULT_MAX_RUNS
+        plan = load_plan(plan, DEFAULT_MAX_RUNS if max_runs is None else max_runs,
+                         allow_absolute)
     if scheduler is not None and workers is not None:
         raise InputError("--workers sets the size of the embedded LocalCluster; with --scheduler "
                          "the cluster's own workers run the plan")

@@ -248,3 +248,96 @@ def test_a_warning_is_one_line_on_the_command_line(capsys, monkeypatch, pair):
     assert code == 0
     assert err.strip().splitlines() == ["scanlab: warning: m.gltf: texture image tex.png does "
                                         "not exist"]
+
+
+# --- unbounded work: batch plans ------------------------------------------------------------
+
+def _plan(folder, objects, grid="", name="plan.toml"):
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / name
+    path.write_text(objects + "[[rigs]]\nkind = 'stereo'\n[[methods]]\nname = 'ssd'\n" + grid)
+    return path
+
+
+def test_a_plan_has_a_stated_maximum_of_runs(tmp_path):
+    """Before: a grid of 1.6 million runs was accepted and grew to 2.9 GB. Now it is refused
+    before the grid is expanded, and the limit can be raised."""
+    from scanlab.jobs.batch import load_plan
+    from scanlab.jobs.batch.plan import DEFAULT_MAX_RUNS
+    big = "grid = { " + ", ".join(f"p{i} = [{', '.join(map(str, range(20)))}]"
+                                  for i in range(5)) + " }\n"  # 20^5 = 3.2 million
+    path = _plan(tmp_path, "[[objects]]\nname = 'demo'\n", big.replace("p0", "window"))
+    with pytest.raises(InputError, match=f"3200000 runs.*limit of {DEFAULT_MAX_RUNS}"):
+        load_plan(path)
+    small = "grid = { window = [3, 5, 7], median = [1, 3] }\n"
+    path = _plan(tmp_path, "[[objects]]\nname = 'demo'\n[[objects]]\nname = 'sphere'\n", small)
+    assert len(load_plan(path)["runs"]) == 12
+    with pytest.raises(InputError, match="12 runs.*limit of 10"):
+        load_plan(path, max_runs=10)
+    assert len(load_plan(path, max_runs=12)["runs"]) == 12
+    for bad in (0, -1, 2.5, True, "10"):
+        with pytest.raises(InputError, match="maximum number of runs"):
+            load_plan(path, max_runs=bad)
+
+
+def test_batch_max_runs_on_the_command_line(tmp_path, capsys):
+    path = _plan(tmp_path, "[[objects]]\nname = 'demo'\n",
+                 "grid = { window = [3, 5, 7] }\n")
+    code, _, err = run_main(capsys, "batch", str(path), "--out", str(tmp_path / "out"),
+                            "--workers", "0", "--max-runs", "2")
+    assert "limit of 2" in one_error_line(code, err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_plan_globs_stay_inside_the_plan_folder(tmp_path):
+    """Before: ``path = "/**/*"`` walked the whole file system, /proc included."""
+    from scanlab.jobs.batch import load_plan
+    (tmp_path / "outside.obj").write_text("v 0 0 0\n")
+    plans = tmp_path / "plans"
+    (plans / "objs").mkdir(parents=True)
+    (plans / "objs" / "in.obj").write_text("v 0 0 0\n")
+    os_link = plans / "objs" / "link.obj"
+    os_link.symlink_to(tmp_path / "outside.obj")
+    for pattern in ("/**/*", "/etc/*.obj", "../*.obj", "../outside.obj", "~/*.obj",
+                    str(tmp_path / "outside.obj")):
+        path = _plan(plans, f"[[objects]]\npath = '{pattern}'\n")
+        with pytest.raises(InputError, match="outside the plan's folder"):
+            load_plan(path)
+    path = _plan(plans, "[[objects]]\npath = 'objs/*.obj'\n")
+    assert [o["object"] for o in load_plan(path)["captures"]] == ["in"]  # the link is skipped
+    both = load_plan(path, allow_absolute=True)["captures"]
+    assert sorted(o["object"] for o in both) == ["in", "link"]
+    path = _plan(plans, f"[[objects]]\npath = '{tmp_path}/*.obj'\n")
+    assert [o["object"] for o in load_plan(path, allow_absolute=True)["captures"]] == ["outside"]
+
+
+def test_a_glob_matching_too_many_files_stops_early(tmp_path):
+    from scanlab.jobs.batch import load_plan
+    for i in range(30):
+        (tmp_path / f"m{i:02d}.obj").write_text("v 0 0 0\n")
+    path = _plan(tmp_path, "[[objects]]\npath = '*.obj'\n")
+    with pytest.raises(InputError, match="matches more than 20 object files"):
+        load_plan(path, max_runs=20)
+    assert len(load_plan(path, max_runs=30)["runs"]) == 30
+
+
+def test_the_memory_limit_covers_the_run_before_it_starts(tmp_path, capsys, monkeypatch,
+                                                         capture_folder, pair):
+    """Before, only volumes were checked (a 3072x2304 ssd run peaked at 969 MB under a 100 MB
+    limit). The 64x48 stereo capture: 2 frames x 64 x 48 x 3 x 4 B = 72 KB of images plus
+    64 B per pixel = 192 KB of working arrays, 264 KB: refused under 0.2 MB, run under 1 MB."""
+    from scanlab.core import memory
+    need = memory.check_run("x", [(48, 64), (48, 64)])
+    assert need == 2 * 48 * 64 * 3 * 4 + 48 * 64 * memory.RUN_BYTES_PER_PIXEL
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.2")
+    out = tmp_path / "out"
+    code, _, err = run_main(capsys, "reconstruct", str(capture_folder), "--method", "ssd",
+                            "--out", str(out))
+    line = one_error_line(code, err)
+    assert "needs at least 0.26 MB" in line and "over the limit of 0.20 MB" in line, line
+    assert not out.exists() and not any(p.name.startswith(".out") for p in tmp_path.iterdir())
+    code, _, err = run_main(capsys, *_stereo(pair))  # 24 x 32 grey: 6 KB + 48 KB, runs
+    assert code == 0, err
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.01")
+    code, _, err = run_main(capsys, *_stereo(pair, "--force"))
+    assert "over the limit" in one_error_line(code, err)
