@@ -229,3 +229,22 @@ def test_node_tree_switches_nodes_on_where_a_new_block_has_none():
     tree = compat.node_tree(mat)
     assert tree is not None and mat.use_nodes
     assert compat.node_tree(mat) is tree  # the same tree the second time
+
+
+# --- one place ------------------------------------------------------------------------------------
+def test_version_differences_are_handled_only_in_compat():
+    """What differs between versions is looked at in addon/compat.py alone."""
+    import pathlib
+    import re
+    root = pathlib.Path(__file__).resolve().parents[2]
+    pattern = re.compile(r"\.media_type\b|\buse_nodes\b|bpy\.app\.version\b(?!_string)|"
+                         r"^\s*(import|from) OpenImageIO|system_resource\(\"PYTHON\"\)")
+    found = []
+    for folder in ("addon", "operators", "jobs", "core"):
+        for path in sorted((root / folder).rglob("*.py")):
+            if path.name == "compat.py" and path.parent.name == "addon":
+                continue
+            for i, line in enumerate(path.read_text().splitlines(), 1):
+                if pattern.search(line):
+                    found.append(f"{path.relative_to(root)}:{i}: {line.strip()}")
+    assert found == [], "\n".join(found)
