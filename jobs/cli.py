@@ -413,7 +413,8 @@ def _cmd_evaluate(args, progress):
     if not 0 < args.threshold < float("inf"):
         raise UsageError(f"--threshold {args.threshold:g}: the bad-pixel threshold must be a "
                          "positive number of pixels")
-    out = args.error_image or os.path.splitext(args.disparity)[0] + "_error.png"
+    out = args.error_image if args.error_image is not None else \
+        os.path.splitext(args.disparity)[0] + "_error.png"  # "" is refused, not the default
     _refuse_existing(out, args.force, [args.disparity, args.ground_truth, args.mask],
                      "error image")
     disp, gt = read_pfm(args.disparity), read_pfm(args.ground_truth)
