@@ -2,8 +2,8 @@
 
 Every difference is decided by what the running Blender has (an attribute, a file's own names,
 a folder that exists), not by its version number, so a version in between or after behaves as
-the nearest one it resembles. Measured with the PyPI ``bpy`` wheels 4.5.18, 5.2.4 and 5.3.1;
-see BLENDER-NOTES (Versions) and ``tests/compat/``.
+the nearest one it resembles. Measured with the PyPI ``bpy`` wheels 4.5.18, 5.0.1, 5.1.2, 5.2.4
+and 5.3.1; see BLENDER-NOTES (Versions) and ``tests/compat/``.
 
 - Image format: ``ImageFormatSettings.media_type`` exists from 5.0 on; 4.5 has only
   ``file_format`` (``OPEN_EXR`` / ``OPEN_EXR_MULTILAYER``).
