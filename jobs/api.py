@@ -5,7 +5,6 @@ module (imported on first use); ``reconstruct`` reads a capture folder written b
 hand, or by a loader for real photographs.
 """
 
-import json
 import os
 import time
 from collections.abc import Mapping
@@ -14,9 +13,11 @@ import numpy as np
 
 from ..core import memory, registry
 from ..core.capture import Capture
-from ..core.errors import InputError, RegistryError, ScanLabError
+from ..core.errors import InputError, RegistryError
 from ..core.io.atomic import atomic_folder, check_output
 from ..core.signals import interruption_point
+from .runner import (evaluate_result, fuse_and_save, reconstruct_capture, run_and_save,
+                     save_result)
 
 __all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
 
@@ -115,7 +116,10 @@ def _resolution(resolution):
     return int(resolution[0]), int(resolution[1])
 
 
-def _rig_settings(rig, resolution=None, samples=None, settings=None):
+def rig_settings(rig, resolution=None, samples=None, settings=None):
+    """A rig's settings checked against the registry: ``settings`` (name -> value), with
+    ``resolution`` (width, height) and ``samples`` as the settings they stand for; each value
+    coerced (a RegistryError names an unknown setting, an InputError a bad value)."""
     decl = registry.rig(rig)
     values = {}
     params = {p.name: p for p in decl["params"]}
@@ -227,7 +231,7 @@ def capture(obj, rig="stereo", out=None, object_name=None, resolution=None, samp
         raise InputError("capture: give an output folder (out=...)")
     check_output(out, [obj], overwrite, "capture")
     memory.limit_bytes()
-    values = _rig_settings(rig, resolution, samples, settings)
+    values = rig_settings(rig, resolution, samples, settings)
     _check_object_spec(obj, object_name)
     _start_blender()
     from ..addon.capture import capture_rig
@@ -278,20 +282,10 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     values = m.resolve(_mapping(params, "params"))
     _check_run_memory(cap, f"{m.name} on {capture_dir}")
     fuse_params = _mapping(fuse_params, "fuse_params")
-    from .fused_scan import fuse_and_save, resolve_options
+    from .fused_scan import resolve_options
     options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
-    with atomic_folder(out, overwrite=overwrite, what="output folder",
-                       inputs=[capture_dir]) as tmp:
-        if options is None:
-            summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
-        else:
-            from ..core.progress import subrange
-            summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.0, 0.6),
-                                    cancelled)
-            fuse_and_save(tmp, summary, [(cap, summary)], options,
-                          subrange(progress, 0.6, 1.0), cancelled)
-    summary["out"] = os.path.abspath(out)
-    return summary
+    return reconstruct_capture(cap, m, values, out, options, overwrite, progress, cancelled,
+                               inputs=[capture_dir])
 
 
 def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_focal=False,
@@ -329,10 +323,8 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
         params.setdefault("focal_px", focal_px)
     values = m.resolve(params)
     _check_run_memory(cap, f"{m.name} on {images_dir}")
-    with atomic_folder(out, overwrite=overwrite, what="output folder",
-                       inputs=[images_dir]) as tmp:
-        summary = _run_and_save(cap, m, values, tmp, progress, cancelled)
-    summary["out"] = os.path.abspath(out)
+    summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,
+                                  inputs=[images_dir])
     summary["frames"] = len(cap.frames)
     return summary
 
@@ -341,166 +333,6 @@ def _check_run_memory(cap, what):
     """The run's images and working arrays against the memory limit, before any work."""
     sizes = {c.name: (c.height, c.width) for c in cap.cameras}
     memory.check_run(what, [sizes[fr["camera"]] for fr in cap.frames if fr.get("camera") in sizes])
-
-
-def _run_and_save(cap, m, values, folder, progress, cancelled, extra_timings=None):
-    t0 = time.perf_counter()
-    result = m.run(cap, values, progress=progress, cancelled=cancelled)
-    seconds = time.perf_counter() - t0
-    files = save_result(result, folder)
-    interruption_point("result-saved")  # tests: a stop signal with files in the partial folder
-    files += _save_previews(result, cap, folder)
-    metrics = {"method": m.name, "rig": cap.rig, "params": values,
-               "timings": {"reconstruction_s": round(seconds, 3), **(extra_timings or {})}}
-    metrics.update(evaluate_result(result, cap))
-    predicted = (cap.meta.get("coverage") or {}).get(m.name)
-    if predicted:
-        metrics["coverage_predicted"] = predicted
-    from ..core.metrics import trust
-    metrics["trust"] = trust(metrics, frames=len(cap.frames) if m.family == "sfm" else None)
-    with open(os.path.join(folder, "metrics.json"), "w", encoding="utf-8") as f:
-        json.dump(metrics, f, indent=1, default=_json_default)
-    files.append("metrics.json")
-    return {"result": result, "metrics": metrics, "files": files}
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
-
-
-def _save_previews(result, cap, folder):
-    """PNG pictures beside the data files: disparity, depth error against the ground truth,
-    a DSI slice, normal map. Returns the names written."""
-    from .report import colorize, error_image, normals_image
-    from ..core.io.images import write_png
-    written = []
-    if result.kind == "depth":
-        if result.disparity is not None:
-            write_png(os.path.join(folder, "disparity.png"), colorize(result.disparity))
-            written.append("disparity.png")
-        cam = result.camera
-        if cap.has_ground_truth(cam.name, "depth") and cap.diagonal:
-            gt = cap.gt(cam.name, "depth")
-            known = np.isfinite(gt) & (result.mask if result.mask is not None else True)
-            err = np.abs(result.depth - gt)
-            write_png(os.path.join(folder, "depth_error.png"),
-                      error_image(err, 0.01 * cap.diagonal / 4, known))
-            written.append("depth_error.png")
-        dsi = result.extras.get("dsi")
-        if dsi is not None:
-            from ..core.stereo.postprocess import dsi_slice, save_dsi
-            save_dsi(os.path.join(folder, "dsi.npz"), dsi,
-                     int(result.extras.get("min_disparity", 0)))
-            write_png(os.path.join(folder, "dsi_row.png"), colorize(dsi_slice(dsi, row=dsi.shape[0] // 2)))
-            written += ["dsi.npz", "dsi_row.png"]
-    elif result.kind == "normals":
-        write_png(os.path.join(folder, "normals.png"), normals_image(result.normals, result.mask))
-        written.append("normals.png")
-    return written
-
-
-def save_result(result, folder):
-    """Write a result's files into ``folder``; returns the names written.
-
-    ``result.ply`` is always the object's surface: the depth mesh (no triangles across depth
-    jumps, background removed by the object mask), the surface voxels, the points or the mesh.
-    """
-    kind = result.kind
-    files = []
-    if kind == "depth":
-        result.save(folder)
-        files += ["depth.pfm"] + (["disparity.pfm"] if result.disparity is not None else [])
-        result.to_mesh().save(os.path.join(folder, "result.ply"))
-    elif kind == "voxels":
-        result.save(os.path.join(folder, "voxels.npz"))
-        files.append("voxels.npz")
-        mesh = result.extras.get("mesh")
-        (mesh if mesh is not None else result.surface_points()).save(
-            os.path.join(folder, "result.ply"))
-    elif kind == "normals":
-        result.save(folder)
-        files += ["normals.exr"] + (["albedo.exr"] if result.albedo is not None else []) + \
-            (["depth.pfm"] if result.depth is not None else [])
-        surface = result.extras.get("mesh") or result.extras.get("points")
-        if surface is not None:
-            surface.save(os.path.join(folder, "result.ply"))
-    elif kind in ("points", "mesh"):
-        result.save(os.path.join(folder, "result.ply"))
-    elif kind == "cameras":
-        result.points.save(os.path.join(folder, "result.ply"))
-        writer = result.extras.get("write_model")
-        if writer is not None:
-            writer(os.path.join(folder, "sparse"))
-            files.append("sparse")
-    else:
-        raise ScanLabError(f"cannot save a result of kind {kind!r}")
-    if os.path.exists(os.path.join(folder, "result.ply")):
-        files.append("result.ply")
-    return files
-
-
-def evaluate_result(result, cap):
-    """Accuracy of a result against the capture's ground truth (empty when there is none)."""
-    from ..core.metrics import accuracy_completeness
-    out = {}
-    diag = cap.diagonal
-    surface = cap.surface_points()
-    pts = None
-    if result.kind == "depth":
-        pts = result.to_points().points
-        cam = result.camera
-        if "min_disparity" in result.extras:   # two-view stereo: the range searched, resampled?
-            out["stereo"] = {"rectified": bool(result.extras.get("rectified")),
-                             "min_disparity": int(result.extras["min_disparity"]),
-                             "max_disparity": int(result.extras["max_disparity"])}
-        if cap.has_ground_truth(cam.name, "depth"):
-            gt = cap.gt(cam.name, "depth")
-            valid = np.isfinite(gt)
-            if result.mask is not None:
-                valid &= result.mask
-            est = result.depth
-            have = valid & np.isfinite(est)
-            err = np.abs(est[have] - gt[have])
-            out["depth"] = {
-                "pixels": int(valid.sum()),
-                "coverage": float(have.sum() / max(1, valid.sum())),
-                "median_abs_error_m": float(np.median(err)) if err.size else None,
-                "within_1pct_diag": float(np.mean(err <= 0.01 * diag)) if err.size and diag else None,
-            }
-    elif result.kind == "voxels":
-        pts = result.surface_points().points
-    elif result.kind in ("points", "mesh"):
-        pts = result.points
-        if "stats" in getattr(result, "extras", {}):  # counts and speed (pmvs: patches/s)
-            out["stats"] = result.extras["stats"]
-    elif result.kind == "cameras":
-        pts = result.points.points
-        # the similarity that maps the reconstruction onto the world, and pose errors
-        for key in ("similarity", "metrics"):
-            if key in result.extras:
-                out["cameras" if key == "metrics" else key] = result.extras[key]
-    elif result.kind == "normals":
-        cam = result.camera
-        if cap.has_ground_truth(cam.name, "normals"):
-            gt = cap.gt(cam.name, "normals")
-            mask = result.mask if result.mask is not None else np.linalg.norm(gt, axis=2) > 0.5
-            if cap.has_ground_truth(cam.name, "mask"):
-                mask = mask & cap.gt(cam.name, "mask")
-            dots = np.clip(np.sum(result.normals[mask] * gt[mask], axis=1), -1, 1)
-            ang = np.degrees(np.arccos(dots))
-            out["normals"] = {"mean_angle_deg": float(ang.mean()) if ang.size else None,
-                              "median_angle_deg": float(np.median(ang)) if ang.size else None}
-        surf = result.extras.get("mesh") or result.extras.get("points")
-        if surf is not None:
-            pts = surf.points
-    if pts is not None and surface is not None and diag and len(pts):
-        out["surface"] = accuracy_completeness(pts, surface, diag,
-                                               surface_normals=cap.surface_normals())
-    return out
 
 
 def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=None,
@@ -522,7 +354,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         ``--set NAME=VALUE`` pairs: method parameters or rig settings.
     fuse : {"tsdf", "poisson"}, optional
         Turn the rig through ``views`` positions about the object, scan at each and fuse the
-        results into ``mesh.ply`` (layout and defaults in :mod:`scanlab.fused_scan`).
+        results into ``mesh.ply`` (layout and defaults in :mod:`scanlab.jobs.fused_scan`).
     texture : bool
         Unwrap the (fused) mesh and bake ``mesh_texture.png`` (+ ``mesh.obj`` / ``mesh.mtl``)
         from the captured images.
@@ -551,7 +383,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
         raise InputError("scan: give an output folder (out=...)")
     check_output(out, [obj], overwrite)
     memory.limit_bytes()
-    from .fused_scan import capture_more_views, fuse_and_save, resolve_options
+    from .fused_scan import capture_more_views, resolve_options
     options = resolve_options(rig, fuse, texture, views, texture_size,
                               _mapping(fuse_params, "fuse_params"))
     from ..core.progress import subrange
@@ -561,7 +393,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
     mparams, rparams = _split_overrides(m, rig, overrides)
     values = m.resolve(mparams)
     settings, chosen, warnings = registry.fit_rig(
-        method, rig, _rig_settings(rig, resolution, samples, rparams))
+        method, rig, rig_settings(rig, resolution, samples, rparams))
     need = registry.capture_needs(method, rig)
     fitted = {"method": method, "settings": chosen, "why": need["why"] if chosen else "",
               "warnings": warnings, "limit": need["limit"]}
@@ -585,8 +417,8 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
                     cancelled=cancelled, meta={"fitted": fitted, "coverage": cov})
         t_capture = time.perf_counter() - t0
         cap = Capture.load(cap_dir)
-        summary = _run_and_save(cap, m, values, tmp, subrange(progress, 0.6 * head, head),
-                                cancelled, {"capture_s": round(t_capture, 3)})
+        summary = run_and_save(cap, m, values, tmp, subrange(progress, 0.6 * head, head),
+                               cancelled, {"capture_s": round(t_capture, 3)})
         import_result(summary["result"], f"{method} scan", capture=cap)
         if options is not None:
             views = [(cap, summary)] + capture_more_views(
@@ -598,7 +430,7 @@ def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=
             import_result(summary["fused"]["mesh"], label, texture=summary["fused"]["texture"],
                           metadata={"scanlab_views": options["views"]})
         if save_blend:
-            _save_blend(os.path.join(tmp, "scene.blend"))
+            write_blend(os.path.join(tmp, "scene.blend"))
             summary["files"].append("scene.blend")
     out = os.path.abspath(out)
     summary.update(out=out, capture=os.path.join(out, "capture"),
@@ -618,7 +450,8 @@ def _fitted_lines(rig, fitted):
     return lines
 
 
-def _save_blend(path):
+def write_blend(path):
+    """Save the current Blender file as a copy at ``path`` (no ``.blend1`` backup left)."""
     import bpy
     from ..addon.capture import blender_log_hidden
     from ..core.signals import deferred

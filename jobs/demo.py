@@ -16,6 +16,7 @@ from ..core.capture import Capture
 from ..core.io.atomic import atomic_folder
 from ..core.progress import report as _report, subrange
 from ..core.errors import ScanLabError
+from . import runner
 from .report import colorize, error_image, normals_image, save_figure, splat, write_report
 
 DEMO_ASSET = "demo"
@@ -31,7 +32,7 @@ def _stereo_section(folder, progress, quick):
     methods = [m for m in registry.methods(rig="stereo") if m.pair is not None]
     if quick:
         methods = [m for m in methods if m.name == "ssd"] or methods[:1]
-    settings = api._rig_settings("stereo", resolution=(320, 240), samples=16)
+    settings = api.rig_settings("stereo", resolution=(320, 240), samples=16)
     scene.reset_scene()
     target = assets.build_asset(DEMO_ASSET)
     root = rigs.add_rig("stereo", target, **settings)
@@ -60,7 +61,7 @@ def _stereo_section(folder, progress, quick):
         _report(sub, 0.0, f"stereo: {m.name}")
         out = os.path.join(folder, "stereo", m.name)
         os.makedirs(out, exist_ok=True)
-        summary = api._run_and_save(cap, m, m.resolve({}), out, sub, None,
+        summary = runner.run_and_save(cap, m, m.resolve({}), out, sub, None,
                                     {"capture_s": round(t_capture, 3)})
         res = summary["result"]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -176,7 +177,7 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
     key = key or kind
     scene.reset_scene()
     target = assets.build_asset(asset)
-    root = rigs.add_rig(kind, target, **api._rig_settings(kind, settings=settings))
+    root = rigs.add_rig(kind, target, **api.rig_settings(kind, settings=settings))
     t0 = time.perf_counter()
     cap_dir = os.path.join(folder, key, "capture")
     capture_rig(root, cap_dir, progress=subrange(progress, 0.0, 0.5))
@@ -191,7 +192,7 @@ def _rig_section(folder, progress, quick, kind, asset, settings, title, text, me
         out = os.path.join(folder, key, name)
         os.makedirs(out, exist_ok=True)
         try:
-            summary = api._run_and_save(cap, m, m.resolve(given), out, sub, None,
+            summary = runner.run_and_save(cap, m, m.resolve(given), out, sub, None,
                                         {"capture_s": round(t_capture, 3)})
         except ScanLabError as err:
             rows.append({"method": name, "result": f"not run: {err}"})
@@ -378,7 +379,7 @@ def _sections():
 
 def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
     """Run the demo and write ``out/report.html`` and ``out/scene.blend``; returns the report path."""
-    from .api import _save_blend
+    from .api import write_blend
     from ..addon import scene  # noqa: F401 - start Blender before the output folder exists
     t0 = time.perf_counter()
     with atomic_folder(out, overwrite=overwrite, what="demo folder") as tmp:
@@ -387,7 +388,7 @@ def run_demo(out="out/demo", overwrite=False, quick=False, progress=None):
         for i, fn in enumerate(fns):
             sections.append(fn(tmp, subrange(progress, i / len(fns), (i + 1) / len(fns)), quick))
             if i == 0:  # the main job's scene: the stereo rig and its imported result
-                _save_blend(os.path.join(tmp, "scene.blend"))
+                write_blend(os.path.join(tmp, "scene.blend"))
         write_report(os.path.join(tmp, "report.html"), "ScanLab demo", sections,
                      intro=f"The built-in demo scene captured and reconstructed by ScanLab in "
                            f"{time.perf_counter() - t0:.0f} s on this machine. Ground truth "

@@ -19,7 +19,6 @@ Output folder of ``scan --fuse ... --out DIR`` (view 0 is the plain scan, unchan
                                     truth, holes, texture coverage and PSNR, timings
 """
 
-import json
 import os
 import time
 
@@ -128,11 +127,11 @@ def capture_more_views(root, folder, method, values, options, progress=None, can
     Returns
     -------
     list of (Capture, dict)
-        Per view its capture and the summary of :func:`api._run_and_save`.
+        Per view its capture and the summary of :func:`.runner.run_and_save`.
     """
     from ..addon.capture import capture_rig
     from ..addon.views import turn_rig
-    from .api import _run_and_save
+    from .runner import run_and_save
     from ..core.capture import Capture
     from ..core.progress import subrange
     n = options["views"]
@@ -150,42 +149,9 @@ def capture_more_views(root, folder, method, values, options, progress=None, can
             cap_dir = capture_rig(root, os.path.join(view, "capture"),
                                   progress=subrange(sub, 0.0, 0.7), cancelled=cancelled)
             cap = Capture.load(cap_dir)
-            summary = _run_and_save(cap, method, values, view, subrange(sub, 0.7, 1.0),
-                                    cancelled, {"capture_s": round(time.perf_counter() - t0, 3)})
+            summary = run_and_save(cap, method, values, view, subrange(sub, 0.7, 1.0),
+                                   cancelled, {"capture_s": round(time.perf_counter() - t0, 3)})
             out.append((cap, summary))
     finally:
         turn_rig(root, 0.0, base)
     return out
-
-
-def fuse_and_save(folder, summary, views, options, progress=None, cancelled=None):
-    """Fuse / texture the views' results, write the mesh files into ``folder`` and add the
-    ``fused`` section to ``folder/metrics.json`` and to ``summary`` (updated in place).
-
-    Parameters
-    ----------
-    views : list of (Capture, dict)
-        Every view's capture and summary, view 0 first.
-
-    Returns
-    -------
-    dict
-        ``summary`` with ``fused`` (``mesh``, ``texture``) and the new files.
-    """
-    from .api import _json_default
-    from ..core.surface import fuse_scans, write_textured
-    caps = [c for c, _ in views]
-    results = [s["result"] for _, s in views]
-    mesh, tex, met = fuse_scans(results, caps, method=options["fuse"],
-                                texture=options["texture"], texture_size=options["texture_size"],
-                                progress=progress, cancelled=cancelled, **options["params"])
-    met["params"] = dict(options["params"])
-    met["files"] = write_textured(folder, mesh, tex)
-    if len(views) > 1:
-        met["view_folders"] = [f"view_{k:02d}" for k in range(1, len(views))]
-    summary["metrics"]["fused"] = met
-    with open(os.path.join(folder, "metrics.json"), "w", encoding="utf-8") as f:
-        json.dump(summary["metrics"], f, indent=1, default=_json_default)
-    summary["files"] += met["files"] + met.get("view_folders", [])
-    summary["fused"] = {"mesh": mesh, "texture": tex}
-    return summary

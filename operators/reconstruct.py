@@ -5,11 +5,13 @@ one property per parameter name that all methods use with the same type (so head
 write ``bpy.ops.scanlab.reconstruct(method="ssd", window=7)``), and ``params`` ("NAME=VALUE ...")
 for anything else. Values come from the panel (``scene.scanlab.params``), then the properties
 that were set explicitly, then ``params``.
-The result is saved atomically into ``<result folder>/<method>/``; an existing one is kept
-(the new result goes to ``<method>_2``, ``_3`` ...) unless ``overwrite`` is on.
-Headless it blocks; from the UI the method runs in a worker thread (its numba kernels release
-the GIL) while a modal timer shows progress; Esc cancels. Blender data is touched only on the
-main thread (loading the capture, importing the result).
+The job is the one the command line and ``scanlab.reconstruct`` run (:mod:`scanlab.jobs.runner`):
+the result, its pictures and ``metrics.json`` are saved atomically into
+``<result folder>/<method>/``; an existing one is kept (the new result goes to ``<method>_2``,
+``_3`` ...) unless ``overwrite`` is on. This module keeps only Blender's part: the properties,
+the modal timer and the import. Headless it blocks; from the UI the job runs in a worker thread
+(its numba kernels release the GIL) while a modal timer shows progress; Esc cancels. Blender
+data is touched only on the main thread (loading the capture, importing the result).
 """
 
 import json
@@ -23,6 +25,8 @@ from ..addon import importers, preferences, properties
 from ..core import registry
 from ..core.capture import Capture
 from ..core.errors import CancelledError, ScanLabError
+from ..jobs import runner
+from ..jobs.fused_scan import resolve_options
 from .common import (abspath, claim_long_job, parse_assignments, refused_while_busy,
                      release_long_job, report_error, status)
 
@@ -43,16 +47,6 @@ def shared_params():
             else:
                 seen.setdefault(p.name, p)
     return {k: v for k, v in seen.items() if k not in clash}
-
-
-def save_result(result, folder):
-    """Write ``result`` into ``folder`` as the command line does; returns the main file."""
-    from ..jobs.api import save_result as _save
-    os.makedirs(folder, exist_ok=True)
-    files = _save(result, folder)
-    main = "result.ply" if "result.ply" in files or \
-        os.path.isfile(os.path.join(folder, "result.ply")) else (files[0] if files else "")
-    return os.path.join(folder, main) if main else folder
 
 
 def result_folder(root, method_name, overwrite=False):
@@ -84,71 +78,39 @@ def result_folder(root, method_name, overwrite=False):
     return f"{first}_{n}", first
 
 
-def save_atomically(result, folder, fused=None, overwrite=False):
-    """Write ``result`` (and the fused / textured mesh) into ``folder`` in one step.
+def fusion_options(capture, fuse="NONE", texture=False, texture_size=1024, fuse_params=""):
+    """The operator's fusion properties as :func:`jobs.fused_scan.resolve_options` checks them
+    for ``scanlab reconstruct --fuse``; ``fuse_params`` ("depth=6") as ``--fuse-set``."""
+    return resolve_options(capture.rig, None if fuse == "NONE" else fuse.lower(), texture, 1,
+                           texture_size, parse_assignments(fuse_params, "fuse_params"))
 
-    The files go to a temporary folder beside ``folder`` that replaces it at the end
-    (``core.io.atomic.atomic_folder``), so an exception or Ctrl-C while writing leaves any
-    earlier ``folder`` as it was and no partial folder behind.
+
+def run_job(method, capture, params, folder, options=None, overwrite=False, progress=None,
+            cancelled=None):
+    """The reconstruction as the command line and ``scanlab.reconstruct`` run it
+    (:func:`jobs.runner.reconstruct_capture`): pure computation and files, no Blender data, so
+    the modal operator runs it in its worker thread.
+
+    Parameters
+    ----------
+    folder : str or None
+        The result folder (written atomically), None not to save.
 
     Returns
     -------
-    str
-        The main file written (``folder/result.ply`` for most results).
+    dict
+        :func:`jobs.runner.reconstruct_capture`'s summary.
     """
-    from ..core.io.atomic import atomic_folder
     try:
-        with atomic_folder(folder, overwrite=overwrite, what="result folder") as tmp:
-            main = save_result(result, tmp)
-            if fused is not None:
-                from ..core.surface import write_textured
-                write_textured(tmp, fused[0], fused[1])
+        return runner.reconstruct_capture(capture, method, params, folder, options, overwrite,
+                                          progress, cancelled, what="result folder")
     except OSError as err:  # a read-only or full disk is the user's to fix, not a crash
         raise ScanLabError(f"cannot save the result into {folder}: {err}; choose another "
                            "result folder (or '' in the panel not to save)") from err
-    return os.path.normpath(os.path.join(folder, os.path.relpath(main, tmp)))
 
 
-def _metrics(result, capture):
-    """The command line's metrics (``surface``: accuracy / completeness, ``depth`` ...)."""
-    try:
-        from ..jobs.api import evaluate_result
-        return evaluate_result(result, capture)
-    except ScanLabError:
-        return {}
-
-
-def _plain(o):
-    return o.item() if hasattr(o, "item") else str(o)
-
-
-def compute(method, capture, params, fuse="NONE", texture=False, texture_size=1024,
-            fuse_params="", progress=None, cancelled=None):
-    """The method's result and, with ``fuse`` or ``texture``, the fused / textured mesh.
-
-    Pure computation (no Blender data), so the modal operator runs it in its worker thread.
-    ``fuse_params`` ("depth=6", "resolution=96") are checked as ``scanlab scan --fuse-set``.
-
-    Returns
-    -------
-    result
-        The method's result.
-    fused : tuple (Mesh, texture or None, metrics dict) or None
-    """
-    from ..core.progress import subrange
-    from ..jobs.fused_scan import resolve_options
-    options = resolve_options(capture.rig, None if fuse == "NONE" else fuse.lower(), texture,
-                              1, texture_size, parse_assignments(fuse_params, "fuse_params"))
-    if options is None:
-        return method.run(capture, params, progress=progress, cancelled=cancelled), None
-    from ..core.surface import fuse_scans
-    result = method.run(capture, params, progress=subrange(progress, 0.0, 0.6),
-                        cancelled=cancelled)
-    fused = fuse_scans([result], [capture], method=options["fuse"], texture=options["texture"],
-                       texture_size=options["texture_size"],
-                       progress=subrange(progress, 0.6, 1.0), cancelled=cancelled,
-                       **options["params"])
-    return result, fused
+#: metrics.json keys that are not accuracy figures (the panel lists the accuracy groups).
+_NOT_SHOWN = ("method", "rig", "params", "timings", "fused")
 
 
 class _Base:
@@ -160,10 +122,10 @@ class _Base:
     bl_options = {"REGISTER", "UNDO"}
 
     def _setup(self, context):
+        """The job of this call: method, capture, parameters, fusion, result folder."""
         s = context.scene.scanlab
         method = registry.get(self.method)
-        folder = abspath(self.capture_dir or s.capture_dir)
-        capture = Capture.load(folder)
+        capture = Capture.load(abspath(self.capture_dir or s.capture_dir))
         method.check_rig(capture.rig)
         overrides = properties.method_overrides(context.scene, method) \
             if self.use_panel_params else {}
@@ -173,36 +135,45 @@ class _Base:
                 overrides[key] = getattr(self, key)
         overrides.update(parse_assignments(self.params))
         params = method.resolve(overrides)
-        return method, capture, params, folder
-
-    def _compute(self, method, capture, params, progress=None, cancelled=None):
-        return compute(method, capture, params, self.fuse, self.texture, self.texture_size,
-                       self.fuse_params, progress, cancelled)
-
-    def _finish_import(self, context, method, capture, params, result, seconds, fused=None):
-        s = context.scene.scanlab
+        options = fusion_options(capture, self.fuse, self.texture, self.texture_size,
+                                 self.fuse_params)
         out = self.result_dir if self.result_dir else s.result_dir
         # as the capture operator: the panel's Overwrite goes with the panel's folder
         overwrite = self.overwrite or (not self.result_dir and s.overwrite_result)
-        saved, folder, kept = "", "", None
+        folder, kept = None, None
         if out and out != "NONE":
             folder, kept = result_folder(abspath(out), method.name, overwrite)
-            saved = save_atomically(result, folder, fused, overwrite)
-        metrics = _metrics(result, capture)
+        return {"method": method, "capture": capture, "params": params, "options": options,
+                "folder": folder, "kept": kept, "overwrite": overwrite}
+
+    def _run(self, job, progress=None, cancelled=None):
+        return run_job(job["method"], job["capture"], job["params"], job["folder"],
+                       job["options"], job["overwrite"], progress, cancelled)
+
+    def _finish_import(self, context, job, summary, seconds):
+        s = context.scene.scanlab
+        method, capture, result = job["method"], job["capture"], summary["result"]
+        folder, kept = job["folder"] or "", job["kept"]
+        saved = ""
+        if folder:
+            saved = os.path.join(folder, "result.ply" if "result.ply" in summary["files"]
+                                 else summary["files"][0])
+        metrics = {k: v for k, v in summary["metrics"].items() if k not in _NOT_SHOWN}
         meta = {"scanlab_method": method.name, "scanlab_capture": capture.root or "",
-                "scanlab_params": json.dumps(params, default=str),
+                "scanlab_params": json.dumps(job["params"], default=str),
                 "scanlab_seconds": round(seconds, 3),
-                "scanlab_metrics": json.dumps(metrics, default=_plain)}
+                "scanlab_metrics": json.dumps(metrics, default=runner.json_default)}
         obj = None
         if self.import_result:
-            shown = result.to_points() if result.kind == "depth" and \
-                self.import_as == "POINTS" else result
-            if fused is not None:  # the fused / textured mesh stands for the result
-                mesh, tex, fused_metrics = fused
-                meta["scanlab_fused"] = json.dumps(fused_metrics, default=_plain)
-                obj = importers.import_result(mesh, f"{method.name} mesh", capture=capture,
-                                              metadata=meta, texture=tex)
+            if "fused" in summary:  # the fused / textured mesh stands for the result
+                meta["scanlab_fused"] = json.dumps(summary["metrics"]["fused"],
+                                                   default=runner.json_default)
+                obj = importers.import_result(summary["fused"]["mesh"], f"{method.name} mesh",
+                                              capture=capture, metadata=meta,
+                                              texture=summary["fused"]["texture"])
             else:
+                shown = result.to_points() if result.kind == "depth" and \
+                    self.import_as == "POINTS" else result
                 obj = importers.import_result(shown, f"{method.name} result", capture=capture,
                                               metadata=meta)
             item = s.results.add()
@@ -224,38 +195,35 @@ class _Base:
         if refused_while_busy(self):
             return {"CANCELLED"}
         try:
-            method, capture, params, _folder = self._setup(context)
+            job = self._setup(context)
             t0 = time.perf_counter()
             with preferences.applied(context):
-                result, fused = self._compute(method, capture, params)
-            return self._finish_import(context, method, capture, params, result,
-                                       time.perf_counter() - t0, fused)
+                summary = self._run(job)
+            return self._finish_import(context, job, summary, time.perf_counter() - t0)
         except ScanLabError as err:
             return report_error(self, err)
 
-    # --- modal: the method in a worker thread ---------------------------------------------
+    # --- modal: the job in a worker thread ------------------------------------------------
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            method, capture, params, _folder = self._setup(context)
+            job = self._setup(context)
         except ScanLabError as err:
             return report_error(self, err)
-        if not claim_long_job(self, f"a {method.name} reconstruction"):
+        if not claim_long_job(self, f"a {job['method'].name} reconstruction"):
             return {"CANCELLED"}
-        self._job = {"method": method, "capture": capture, "params": params,
-                     "fraction": 0.0, "message": "starting", "result": None, "error": None,
-                     "t0": time.perf_counter()}
+        job.update(fraction=0.0, message="starting", summary=None, error=None,
+                   t0=time.perf_counter())
+        self._job = job
         self._cancel = threading.Event()
-        job = self._job
 
         def progress(fraction, message=""):
             job["fraction"], job["message"] = fraction, message
 
         def work():
             try:
-                job["result"], job["fused"] = self._compute(
-                    method, capture, params, progress=progress, cancelled=self._cancel.is_set)
+                job["summary"] = self._run(job, progress=progress, cancelled=self._cancel.is_set)
             except BaseException as err:  # noqa: BLE001 - handed to the main thread
                 job["error"] = err
 
@@ -305,9 +273,8 @@ class _Base:
         if err is not None:
             raise err
         try:
-            return self._finish_import(context, job["method"], job["capture"], job["params"],
-                                       job["result"], time.perf_counter() - job["t0"],
-                                       job.get("fused"))
+            return self._finish_import(context, job, job["summary"],
+                                       time.perf_counter() - job["t0"])
         except ScanLabError as err2:
             return report_error(self, err2)
 

@@ -161,7 +161,7 @@ def _plan_objects(path, entries, root, max_runs, allow_absolute):
 
 
 def _plan_rigs(path, entries):
-    from ..api import _rig_settings
+    from ..api import rig_settings
     rigs = []
     for i, e in enumerate(entries):
         where = _where(path, "rigs", i, e if isinstance(e, dict) else {})
@@ -175,7 +175,7 @@ def _plan_rigs(path, entries):
         if resolution is not None and (not isinstance(resolution, list) or len(resolution) != 2):
             raise InputError(f"{where}: resolution must be [width, height], got {resolution!r}")
         try:
-            values = _rig_settings(kind, resolution, e.get("samples"), settings)
+            values = rig_settings(kind, resolution, e.get("samples"), settings)
         except ScanLabError as err:
             raise InputError(f"{where}: {err}") from None
         rigs.append({"label": _safe_label(e.get("label", kind)), "kind": kind,

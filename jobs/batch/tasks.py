@@ -178,7 +178,7 @@ def method_task(run, capture_info, out, force=False):
             return dict(info, status="cached", metrics=read_metrics(folder))
         if state == "foreign" and not force:
             return dict(info, error=_refuse_foreign(folder, meta))
-        from .. import api
+        from .. import runner
         from ...core.capture import Capture
         from ...core.io.atomic import atomic_folder
         if not os.path.isfile(os.path.join(capture_info["folder"], "capture.json")):
@@ -190,7 +190,7 @@ def method_task(run, capture_info, out, force=False):
         t0, cpu0 = time.perf_counter(), time.process_time()
         with atomic_folder(folder, overwrite=True, what="output folder") as tmp:
             extra = {"capture_s": capture_info["seconds"]} if capture_info["seconds"] else {}
-            summary = api._run_and_save(cap, m, run["values"], tmp, None, None, extra)
+            summary = runner.run_and_save(cap, m, run["values"], tmp, None, None, extra)
             files = summary["files"] + _write_preview(tmp, cap)
             seconds = time.perf_counter() - t0
             _write_meta(tmp, "run", run["hash"],

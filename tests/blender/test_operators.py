@@ -21,13 +21,21 @@ def registered_names():
 
 
 def _folder_bytes(folder):
-    """Relative path -> bytes of every file under ``folder``."""
+    """Relative path -> bytes of every file under ``folder``; a metrics.json without its
+    timings (the wall clock of the run)."""
+    import json
     out = {}
     for base, _dirs, files in os.walk(folder):
         for name in files:
             path = os.path.join(base, name)
             with open(path, "rb") as f:
-                out[os.path.relpath(path, folder)] = f.read()
+                data = f.read()
+            if name == "metrics.json":
+                metrics = json.loads(data)
+                metrics.pop("timings", None)
+                metrics.get("fused", {}).pop("timings", None)
+                data = json.dumps(metrics, sort_keys=True).encode()
+            out[os.path.relpath(path, folder)] = data
     return out
 
 
@@ -194,7 +202,7 @@ def test_reconstruct_never_loses_an_earlier_result(captured, tmp_path, monkeypat
     """Each reconstruction goes atomically into <result_dir>/<method>/: without Overwrite a
     second one goes to <method>_2 and the first stays byte for byte; with Overwrite the folder
     is replaced as a whole; an exception while saving leaves the earlier folder as it was."""
-    from scanlab.operators import reconstruct as rec
+    from scanlab.jobs import runner
     s = bpy.context.scene.scanlab
     out = tmp_path / "results"
     first, second = str(out / "ssd"), str(out / "ssd_2")
@@ -229,7 +237,7 @@ def test_reconstruct_never_loses_an_earlier_result(captured, tmp_path, monkeypat
             f.write(b"half")
         raise OSError(28, "No space left on device (simulated)")
 
-    monkeypatch.setattr(rec, "save_result", failing_save)
+    monkeypatch.setattr(runner, "save_result", failing_save)
     n = len(s.results)
     for overwrite in (True, False):
         with pytest.raises(RuntimeError, match="cannot save the result into .*No space left"):
@@ -264,6 +272,40 @@ def test_reconstruct_fused_and_textured(captured, tmp_path):
     with pytest.raises(RuntimeError, match="depth"):
         bpy.ops.scanlab.reconstruct(method="ssd", result_dir="NONE", fuse="TSDF",
                                     fuse_params="depth=6")
+
+
+def _job_files(folder):
+    """The bytes of every file a job wrote, and its metrics.json without the timings."""
+    import json
+    files = _folder_bytes(folder)
+    return files, json.loads(files.pop("metrics.json"))
+
+
+@pytest.mark.parametrize("fused", [False, True], ids=["plain", "tsdf-textured"])
+def test_operator_and_python_api_write_identical_files(captured, tmp_path, fused):
+    """The same reconstruction through bpy.ops.scanlab.reconstruct and scanlab.reconstruct
+    runs the one job runner: the same files, byte for byte, and the same metrics."""
+    fusion = dict(fuse="tsdf", texture=True, texture_size=64,
+                  fuse_params={"resolution": 32}) if fused else {}
+    api_out = tmp_path / "api"
+    summary = scanlab.reconstruct(captured, method="ssd", out=str(api_out),
+                                  params={"median": 1}, **fusion)
+    op_fusion = dict(fuse="TSDF", texture=True, texture_size=64,
+                     fuse_params="resolution=32") if fused else {}
+    assert bpy.ops.scanlab.reconstruct(method="ssd", capture_dir=captured,
+                                       result_dir=str(tmp_path / "op"), params="median=1",
+                                       use_panel_params=False, import_result=False,
+                                       **op_fusion) == {"FINISHED"}
+    api_files, api_metrics = _job_files(api_out)
+    op_files, op_metrics = _job_files(tmp_path / "op" / "ssd")
+    assert sorted(op_files) == sorted(api_files)
+    assert {"result.ply", "depth.pfm", "disparity.pfm", "depth_error.png"} <= set(api_files)
+    if fused:
+        assert {"mesh.ply", "mesh.obj", "mesh_texture.png"} <= set(api_files)
+        assert "fused" in api_metrics
+    assert [n for n in api_files if op_files[n] != api_files[n]] == []
+    assert op_metrics == api_metrics
+    assert set(summary["files"]) == set(api_files) | {"metrics.json"}
 
 
 def test_reconstruct_imports_a_depth_map_as_points(captured):

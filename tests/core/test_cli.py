@@ -173,12 +173,12 @@ def _stereo_capture_folder(folder):
 # written into the temporary output folder, so Ctrl-C lands inside the atomic folder.
 _SLOW_RECONSTRUCT = """
 import os, sys, time
-from scanlab.jobs import api, cli
+from scanlab.jobs import cli, runner
 def slow(cap, m, values, folder, *a, **k):
     open(os.path.join(folder, "half-written.ply"), "w").write("ply")
     print("working", flush=True)
     time.sleep(120)
-api._run_and_save = slow
+runner.run_and_save = slow
 sys.exit(cli.main(sys.argv[1:]))
 """
 
