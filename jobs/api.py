@@ -301,14 +301,19 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     ----------
     focal_px : float, optional
         Focal length in pixels (principal point at the image centre); with ``estimate_focal``
-        only the starting guess.
+        only the starting guess. None (and no ``estimate_focal``): the images' EXIF focal
+        length, refined by the adjustment.
     estimate_focal : bool
         Estimate the focal length (the rig's ``known_intrinsics`` false).
+    params : dict, optional
+        Method parameters; ``refine_distortion`` defaults to True here (photographs) unless
+        ``estimate_focal``.
 
     Returns
     -------
     dict
-        As :func:`reconstruct`, and ``frames`` (the number of images read).
+        As :func:`reconstruct`, and ``frames`` (the number of images read). The metrics
+        name every image not placed with the reason (``cameras.images_not_placed``).
     """
     from ..core.io.exchange import read_image_sequence
     if out is None:
@@ -321,6 +326,11 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     params = _mapping(params, "params")
     if estimate_focal and focal_px is not None:
         params.setdefault("focal_px", focal_px)
+    if "refine_distortion" in {p.name for p in m.params}:
+        # a phone or compact camera always has some radial distortion: model it by default,
+        # unless the focal length itself starts from nothing (a guess, no EXIF): focal length,
+        # distortion and depth then trade off too freely (a 300 px orbit went to 780 px)
+        params.setdefault("refine_distortion", not estimate_focal)
     values = m.resolve(params)
     _check_run_memory(cap, f"{m.name} on {images_dir}")
     summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,

@@ -149,11 +149,13 @@ def _parser():
     s = sub.add_parser("sfm", help="structure from motion on a folder of photographs: "
                        "DIR/sparse/ (COLMAP text model), result.ply, metrics.json",
                        description="IMAGES_DIR holds one image sequence (PNG/JPEG, sorted by "
-                       "name, all the same size). EXIF is not read: give the focal length in "
-                       "pixels or let the method estimate it.")
+                       "name, all the same size). The focal length: --focal-px, or the JPEG's "
+                       "EXIF (FocalLengthIn35mmFilm, or FocalLength and the sensor resolution; "
+                       "refined by the adjustment), or --estimate-focal. Radial distortion "
+                       "(k1, k2) is estimated unless --set refine_distortion=false.")
     s.add_argument("images", metavar="IMAGES_DIR")
     s.add_argument("--out", required=True, metavar="DIR")
-    focal = s.add_mutually_exclusive_group(required=True)
+    focal = s.add_mutually_exclusive_group()
     focal.add_argument("--focal-px", type=float, metavar="F", help="focal length in pixels "
                        "(principal point at the image centre)")
     focal.add_argument("--estimate-focal", action="store_true", help="estimate the focal "
@@ -336,11 +338,25 @@ def _cmd_sfm(args, progress):
     if "frames_placed" in cm:
         parts = [f"{cm['frames_placed']} of {summary['frames']} images placed",
                  f"{cm.get('points', '?')} points"]
-        if "reprojection_rms_px" in cm:
-            parts.append(f"reprojection RMS {cm['reprojection_rms_px']:.3g} px")
-        if "focal_px" in cm:
-            parts.append(f"focal length {cm['focal_px']:.1f} px")
+        if "reprojection_error_mean_px" in cm:
+            parts.append(f"reprojection error {cm['reprojection_error_mean_px']:.3g} px mean per "
+                         f"observation (COLMAP's figure), RMS {cm['reprojection_error_rms_px']:.3g}"
+                         f" px, median {cm['reprojection_error_median_px']:.3g} px")
         print("  " + ", ".join(parts))
+        if cm.get("outlier_observations"):
+            print(f"  {cm['outlier_observations']} observations off by more than "
+                  f"{cm['outlier_threshold_px']:.3g} px rejected as outliers "
+                  f"({cm['outlier_points']} points dropped with them)")
+        if "focal_px" in cm:
+            src = cm.get("focal_source", "")
+            how = {"estimated": "estimated", "exif": "refined from the EXIF value",
+                   "refined": "refined from the given value", "given": "given"}.get(src, src)
+            start = cm.get("focal_px_start")
+            print(f"  focal length {cm['focal_px']:.1f} px" + (f" ({how}" if how else "") +
+                  (f"; start {start:.1f} px)" if how not in ("", "given") and start and
+                   src in ("estimated", "exif", "refined") else (")" if how else "")))
+        for miss in cm.get("images_not_placed", []):
+            print(f"  not placed: {miss['image']}: {miss['reason']}")
     return 0
 
 

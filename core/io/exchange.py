@@ -131,8 +131,12 @@ def _colmap_numbers(words, kind, path, lineno, field):
     return v
 
 
+_COLMAP_MODELS = ("PINHOLE", "SIMPLE_PINHOLE", "RADIAL", "SIMPLE_RADIAL")
+
+
 def read_colmap_cameras(folder):
-    """Cameras of a COLMAP text model (PINHOLE / SIMPLE_PINHOLE) as core Cameras, by NAME.
+    """Cameras of a COLMAP text model (PINHOLE, SIMPLE_PINHOLE, RADIAL, SIMPLE_RADIAL) as core
+    Cameras, by NAME; radial distortion (k1, k2) goes to ``Camera.extra``.
 
     Parameters
     ----------
@@ -163,14 +167,21 @@ def read_colmap_cameras(folder):
         elif w[1] == "SIMPLE_PINHOLE" and len(w) >= 7:
             fx, cx, cy = _colmap_numbers(w[4:7], float, path, lineno, "f cx cy")
             fy = fx
-        elif w[1] in ("PINHOLE", "SIMPLE_PINHOLE"):
+        elif w[1] == "RADIAL" and len(w) >= 9:
+            fx, cx, cy, k1, k2 = _colmap_numbers(w[4:9], float, path, lineno, "f cx cy k1 k2")
+            fy = fx
+        elif w[1] == "SIMPLE_RADIAL" and len(w) >= 8:
+            fx, cx, cy, k1 = _colmap_numbers(w[4:8], float, path, lineno, "f cx cy k")
+            fy, k2 = fx, 0.0
+        elif w[1] in _COLMAP_MODELS:
             raise FileFormatError(f"{path} line {lineno}: {w[1]} camera lacks its parameters")
         else:
             raise FileFormatError(f"{path} line {lineno}: COLMAP camera model {w[1]} is not "
-                                  "supported (PINHOLE or SIMPLE_PINHOLE only)")
+                                  f"supported ({', '.join(_COLMAP_MODELS)} only)")
+        dist = {"k1": float(k1), "k2": float(k2)} if w[1] in ("RADIAL", "SIMPLE_RADIAL") else {}
         size = _colmap_numbers(w[2:4], int, path, lineno, "WIDTH HEIGHT")
         intr[w[0]] = (int(size[0]), int(size[1]),
-                      np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]]))
+                      np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]]), dist)
     out = []
     path = os.path.join(folder, "images.txt")
     lines = [(i, ln) for i, ln in enumerate(read_text_lines(path, "COLMAP images"), start=1)
@@ -182,13 +193,14 @@ def read_colmap_cameras(folder):
         if w[8] not in intr:
             raise FileFormatError(f"{path} line {lineno}: CAMERA_ID {w[8]} is not in "
                                   "cameras.txt")
-        width, height, K = intr[w[8]]
+        width, height, K, dist = intr[w[8]]
         q = _colmap_numbers(w[1:5], float, path, lineno, "QW QX QY QZ")
         t = _colmap_numbers(w[5:8], float, path, lineno, "TX TY TZ")
         if not np.linalg.norm(q) > 0:
             raise FileFormatError(f"{path} line {lineno}: the quaternion is zero")
         try:
-            out.append(Camera(w[9], width, height, K, quaternion_to_rotation(q), t))
+            out.append(Camera(w[9], width, height, K, quaternion_to_rotation(q), t,
+                              extra=dict(dist)))
         except InputError as err:
             raise FileFormatError(f"{path} line {lineno}: {err}") from None
     return out
@@ -415,10 +427,17 @@ _SEQUENCE_TYPES = (".png", ".jpg", ".jpeg")
 def read_image_sequence(folder, focal_px=None, estimate_focal=False):
     """An in-memory ``orbit`` capture of a folder of photographs, for structure from motion.
 
-    The images (PNG or JPEG, sorted by file name, all the same size) become the frames, one
-    camera per image. No pose is known: the cameras carry placeholder poses (identity) and
+    The images (PNG or JPEG, sorted by file name, all the same stored size) become the frames,
+    one camera per image. No pose is known: the cameras carry placeholder poses (identity) and
     ``meta["true_poses"]`` is False, so the methods leave the reconstruction in its own frame.
-    EXIF is not read.
+
+    The focal length: ``focal_px`` when given; else, unless ``estimate_focal``, the one the
+    JPEG's EXIF states (``FocalLengthIn35mmFilm``, or ``FocalLength`` with the sensor's
+    resolution; :func:`core.io.exif.focal_px_from_exif`), refined later by the bundle
+    adjustment (``rig_params["focal_source"]``: ``"given"``, ``"exif"`` or ``"estimated"``).
+    The pixels stay as stored (one sensor, one set of intrinsics for every image); the EXIF
+    orientation of each image is recorded in ``meta["exif_orientation"]`` so that the results
+    can be turned upright (:func:`core.io.exif.upright_transform`).
 
     Parameters
     ----------
@@ -436,12 +455,10 @@ def read_image_sequence(folder, focal_px=None, estimate_focal=False):
         Gray float32 (H, W) images in [0, 1], one camera per image, named by the file name,
         in file order.
     """
+    from .exif import focal_px_from_exif, read_exif
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise CaptureError(f"image folder {folder} does not exist")
-    if focal_px is None and not estimate_focal:
-        raise InputError("give the focal length in pixels (--focal-px F) or let the method "
-                         "estimate it (--estimate-focal)")
     if focal_px is not None and not (np.isfinite(focal_px) and focal_px > 0):
         raise InputError(f"the focal length must be a positive number of pixels, got {focal_px}")
     names = sorted(n for n in os.listdir(folder)
@@ -450,9 +467,8 @@ def read_image_sequence(folder, focal_px=None, estimate_focal=False):
     if len(names) < 3:
         raise CaptureError(f"{folder} holds {len(names)} PNG/JPEG images; structure from motion "
                            "needs at least 3 frames of one sequence")
-    arrays, cams, frames = {}, [], []
-    size = None
-    for i, name in enumerate(names):                  # loop over files; pixels vectorized
+    arrays, size, exifs = {}, None, []
+    for name in names:                                # loop over files; pixels vectorized
         img = read_image(os.path.join(folder, name), gray=True)
         if size is None:
             size = img.shape
@@ -460,15 +476,30 @@ def read_image_sequence(folder, focal_px=None, estimate_focal=False):
             raise CaptureError(f"{os.path.join(folder, name)} is {img.shape[1]}x{img.shape[0]} "
                                f"but {names[0]} is {size[1]}x{size[0]}; all images of a "
                                "sequence must have the same size")
-        h, w = img.shape
-        K = intrinsics(w, h, focal_px if focal_px is not None else 1.2 * max(w, h))
-        # the file name is the camera's (and the COLMAP image's) name
-        cam = Camera(name, w, h, K, np.eye(3), np.zeros(3))
         arrays[name] = img
+        exifs.append(read_exif(os.path.join(folder, name)))
+    h, w = size
+    source = "given" if focal_px is not None and not estimate_focal else "estimated"
+    if focal_px is None and not estimate_focal:
+        found = [f for f in (focal_px_from_exif(e, w, h) for e in exifs) if f]
+        if not found:
+            raise InputError("the images carry no EXIF focal length (FocalLengthIn35mmFilm, or "
+                             "FocalLength with FocalPlaneXResolution): give it in pixels "
+                             "(--focal-px F) or let the method estimate it (--estimate-focal)")
+        focal_px, source = float(np.median(found)), "exif"
+    start = focal_px if focal_px is not None else 1.2 * max(w, h)
+    cams, frames = [], []
+    for name in names:
+        # the file name is the camera's (and the COLMAP image's) name
+        cam = Camera(name, w, h, intrinsics(w, h, start), np.eye(3), np.zeros(3))
         cams.append(cam)
         frames.append({"camera": cam.name, "image": name})
+    orient = [int(e.get("orientation", 1)) if isinstance(e.get("orientation"), int) else 1
+              for e in exifs]
     return Capture("orbit", cams, frames, arrays=arrays,
                    rig_params={"frames": len(names), "path": "orbit", "orthographic": False,
-                               "known_intrinsics": not estimate_focal},
+                               "known_intrinsics": not estimate_focal,
+                               "focal_source": source, "photographs": True},
                    meta={"source": "photos", "folder": os.path.abspath(folder),
-                         "true_poses": False, "images": names})
+                         "true_poses": False, "images": names, "exif_orientation": orient,
+                         "focal_px_start": float(start)})

@@ -27,6 +27,8 @@ _TRACKING = (
     Param("reidentify", bool, True, "join, verify and extend the KLT tracks by SIFT matching "
           "between near frames and key frames all around the sequence, checked by the "
           "epipolar geometry (RANSAC); needed when the frames are far apart (large steps)"),
+    Param("features", int, 0, "SIFT keypoints per image for the re-identification; 0 = "
+          "max(600, pixels / 200): about 3800 in a 1008 x 756 photograph", min=0, max=100000),
     Param("focal_px", float, 0.0, "focal length guess (pixels) when the rig's intrinsics are "
           "not known; 0 = 1.2 x the larger image side", min=0.0, max=1e6),
 )

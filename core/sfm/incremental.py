@@ -100,7 +100,8 @@ def _check_points(K, Rs, ts, X, uv, vis, min_angle_deg, max_err_px):
 
 
 def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max_err_px=4.0,
-                               ba_every=3, huber_px=1.0, progress=None, cancelled=None):
+                               ba_every=3, huber_px=1.0, progress=None, cancelled=None,
+                               reasons=None):
     """Cameras and points from a track matrix, one view at a time.
 
     Parameters
@@ -118,6 +119,8 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
     ba_every : int
         Run a short bundle adjustment after this many newly placed frames (and after each of
         the first few, see :func:`grow_reconstruction`).
+    reasons : dict, optional
+        Filled with ``frame -> why it was not placed`` (see :func:`grow_reconstruction`).
 
     Returns
     -------
@@ -164,14 +167,14 @@ def incremental_reconstruction(uv, K, min_flow_frac=0.04, min_angle_deg=2.0, max
     _triangulate_new(K, Rs, ts, placed, uv, vis_init, X, min_angle_deg, max_err_px)
     order = list(range(second + 1, F)) + list(range(second - 1, 0, -1))
     grow_reconstruction(uv, K, Rs, ts, X, placed, order, min_angle_deg, max_err_px, ba_every,
-                        huber_px, progress, cancelled)
+                        huber_px, progress, cancelled, reasons=reasons)
     return Rs, ts, X, placed
 
 
 def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
                         max_err_px=4.0, ba_every=10, huber_px=1.0, progress=None,
                         cancelled=None, min_inliers=10, min_inlier_ratio=0.3,
-                        early_ba_frames=6):
+                        early_ba_frames=6, reasons=None, min_points=6):
     """Place further frames by PnP and triangulate new tracks (arrays updated in place).
 
     Parameters
@@ -189,6 +192,10 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
     min_inliers, min_inlier_ratio : int, float
         A PnP pose is accepted when this many of the frame's known points, and this fraction of
         them, agree with it.
+    reasons : dict, optional
+        Filled with ``frame -> reason`` (a sentence) for every frame left unplaced.
+    min_points : int
+        Triangulated points a frame must see before a pose is tried (PnP).
 
     Returns
     -------
@@ -205,9 +212,10 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
     since_ba = 0
     order = list(order)
     failed = set()
+    why = {}
     while True:                                    # loop over cameras
         check_cancelled(cancelled)
-        f = _next_frame(order, placed, failed, vis, X)
+        f = _next_frame(order, placed, failed, vis, X, min_points)
         if f is None:
             break
         known = vis[f] & np.isfinite(X[:, 0])
@@ -217,8 +225,12 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
             reprojectionError=float(max_err_px), iterationsCount=200, confidence=0.999,
             flags=cv2.SOLVEPNP_EPNP)
         # a pose that few of the known points support may come from chance matches
-        if not ok or inliers is None or len(inliers) < max(min_inliers,
-                                                           min_inlier_ratio * known.sum()):
+        need = max(min_inliers, min_inlier_ratio * known.sum())
+        if not ok or inliers is None or len(inliers) < need:
+            n_in = 0 if inliers is None or not ok else len(inliers)
+            why[f] = (f"its pose (PnP, RANSAC at {max_err_px:g} px) agrees with only {n_in} of "
+                      f"the {int(known.sum())} reconstructed points it sees ({int(np.ceil(need))}"
+                      " needed)")
             continue
         idx = np.nonzero(known)[0][inliers.ravel()]
         rvec, tvec = cv2.solvePnPRefineLM(X[idx], uv[f, idx], K, None, rvec, tvec)
@@ -233,7 +245,25 @@ def grow_reconstruction(uv, K, Rs, ts, X, placed, order=None, min_angle_deg=2.0,
         if ba_every and (since_ba >= ba_every or placed.sum() <= early_ba_frames):
             since_ba = 0
             _local_bundle(K, Rs, ts, X, uv, vis, placed, huber_px)
+            # the adjusted cameras triangulate tracks the earlier poses refused (or dropped)
+            _triangulate_new(K, Rs, ts, placed, uv, vis, X, min_angle_deg, max_err_px)
         report(progress, placed.sum() / F, f"placed {int(placed.sum())}/{F} frames")
+    if reasons is not None:
+        pts = np.isfinite(X[:, 0])
+        for f in range(F):                         # loop over the frames left out
+            if placed[f]:
+                reasons.pop(f, None)
+                continue
+            seen = int((vis[f] & pts).sum())
+            if f in why and seen >= min_points:
+                reasons[f] = why[f]
+            elif f not in order:
+                reasons[f] = "not tried (outside the frames to place)"
+            else:
+                shared = int((vis[f] & (vis[placed].sum(0) > 0)).sum())
+                reasons[f] = (f"it sees only {seen} reconstructed points ({min_points} needed "
+                              f"for a pose); {int(vis[f].sum())} tracks in it, {shared} shared "
+                              "with placed images")
     if placed.sum() < 3:
         raise InputError("fewer than 3 frames could be placed; the tracks are too short or "
                          "the motion too small")

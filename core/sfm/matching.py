@@ -251,10 +251,13 @@ def link_tracks(tracks, images, K=None, window=3, key_every=0, ratio=0.8, thresh
             hit &= taken
             ids[hit] = node_of_obs[f, live[near[hit]]]
             fresh = ~hit
-        ids[fresh] = n_nodes + np.arange(int(fresh.sum()))
-        n_nodes += int(fresh.sum())
-        node_frame.append(np.full(int(fresh.sum()), f))
-        node_uv.append(pts[fresh])
+        # SIFT gives a keypoint once per dominant orientation: one node per image position
+        _, first, inv = np.unique(np.round(pts[fresh] * 64.0), axis=0, return_index=True,
+                                  return_inverse=True)
+        ids[fresh] = n_nodes + inv.ravel()
+        n_nodes += len(first)
+        node_frame.append(np.full(len(first), f))
+        node_uv.append(pts[fresh][first])
         per_frame.append((ids, desc))
         report(progress, 0.3 * (f + 1) / F, f"features of frame {f + 1}/{F}")
     node_frame = np.concatenate(node_frame).astype(np.int64)

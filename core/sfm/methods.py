@@ -18,10 +18,10 @@ from .bundle import bundle_adjust, reprojection_errors
 from .colmap import write_colmap_model
 from .factorization import (affine_factorization, affine_to_metric, largest_complete_block,
                             necker_reverse, projective_to_metric, sturm_triggs)
-from .geometry import pose_errors, similarity_to_truth, transform_cameras
+from .geometry import pose_errors, similarity_to_truth, transform_cameras, triangulate
 from .incremental import grow_reconstruction, incremental_reconstruction
 from .matching import link_tracks
-from .tracking import filter_tracks, presmooth, track_features
+from .tracking import drop_shared_observations, filter_tracks, presmooth, track_features
 
 
 # --------------------------------------------------------------------------------------------
@@ -66,9 +66,11 @@ def _track(capture, params, progress, cancelled, K=None):
                         progress=subrange(progress, 0.0, 0.5 if link else 1.0),
                         cancelled=cancelled)
     if link:
-        tr = link_tracks(tr, images, K, progress=subrange(progress, 0.5, 1.0),
-                         cancelled=cancelled)
-    tr = filter_tracks(tr, params["min_track_length"])
+        h, w = np.asarray(images[0]).shape[:2]
+        n_feat = int(params.get("features", 0)) or max(600, h * w // 200)
+        tr = link_tracks(tr, images, K, max_features=n_feat,
+                         progress=subrange(progress, 0.5, 1.0), cancelled=cancelled)
+    tr = filter_tracks(drop_shared_observations(tr), params["min_track_length"])
     if tr.uv.shape[1] < 8:
         raise InputError(f"only {tr.uv.shape[1]} tracks last {params['min_track_length']} "
                          "frames or more; the images need more texture or smaller motion")
@@ -125,7 +127,7 @@ def factorization_cameras(uv, K, orthographic, known_scale=None):
 
 
 def sturm_triggs_cameras(uv, K, iterations=100, outlier_px=2.0, ba_every=3, progress=None,
-                         cancelled=None):
+                         cancelled=None, reasons=None):
     """Perspective factorization (Sturm-Triggs) of the largest complete block, upgraded to
     metric with the known intrinsics, then extended by resection (PnP) and intersection.
 
@@ -167,7 +169,7 @@ def sturm_triggs_cameras(uv, K, iterations=100, outlier_px=2.0, ba_every=3, prog
     placed = np.zeros(F, dtype=bool)
     placed[frames] = True
     grow_reconstruction(uv, K, Rs, ts, X, placed, ba_every=ba_every, min_angle_deg=1.0,
-                        progress=progress, cancelled=cancelled)
+                        progress=progress, cancelled=cancelled, reasons=reasons)
     return Rs, ts, X, placed
 
 
@@ -296,6 +298,83 @@ def _result(capture, cams_true, Rs, ts, X, Ks, dist, orthographic, obs, point_er
                                              "metrics": metrics, **extras})
 
 
+def reprojection_summary(err):
+    """Reprojection-error figures of a model from its (M,) per-observation error norms (px).
+
+    ``reprojection_error_mean_px`` is COLMAP's "mean reprojection error" (the mean over
+    observations of the distance between the observed and the projected point);
+    ``reprojection_error_rms_px`` the root mean square of the same distances;
+    ``reprojection_rms_per_axis_px`` the RMS per image coordinate (the RMS over sqrt 2, the
+    figure comparable with a per-axis noise level).
+    """
+    e = np.asarray(err, np.float64)
+    if not len(e):
+        return {"observations": 0}
+    return {"reprojection_error_mean_px": float(e.mean()),
+            "reprojection_error_rms_px": float(np.sqrt(np.mean(e * e))),
+            "reprojection_error_median_px": float(np.median(e)),
+            "reprojection_rms_per_axis_px": float(np.sqrt(np.mean(e * e) / 2)),
+            "observations": int(len(e))}
+
+
+def gross_outlier_threshold(err, floor_px=3.0, factor=4.0):
+    """Largest reprojection error (px) an observation of a fitted model may keep:
+    ``max(floor_px, factor x median)`` of the errors ``err``."""
+    return max(float(floor_px), float(factor) * float(np.median(err))) if len(err) else floor_px
+
+
+def _reject_outliers(Rs, ts, X, ci, pi, ob, K, retriangulate):
+    """Drop the observations of a factorization model that miss by more than
+    :func:`gross_outlier_threshold`, re-triangulate the points they belonged to (perspective
+    cameras: ``retriangulate``) and drop points left with fewer than two views or still off.
+
+    Returns
+    -------
+    X : (P', 3), (ci, pi, ob) re-indexed, e : per-observation errors, counts : dict
+    """
+    e = reprojection_errors(Rs, ts, X, ci, pi, ob, K)
+    thr = gross_outlier_threshold(e)
+    bad = e > thr
+    n_bad = int(bad.sum())
+    if not n_bad:
+        return X, (ci, pi, ob), e, {"outlier_observations": 0, "outlier_points": 0,
+                                    "outlier_threshold_px": thr}
+    X = X.copy()
+    hit = np.unique(pi[bad])
+    ci, pi, ob = ci[~bad], pi[~bad], ob[~bad]
+    if retriangulate and len(hit):
+        sel = np.isin(pi, hit)
+        col = np.searchsorted(hit, pi[sel])
+        uvh = np.full((len(Rs), len(hit), 2), np.nan)
+        uvh[ci[sel], col] = ob[sel]
+        P = np.einsum("ij,fjk->fik", K, np.concatenate([Rs, ts[:, :, None]], axis=2))
+        X[hit] = triangulate(P, uvh)
+    e = reprojection_errors(Rs, ts, np.nan_to_num(X), ci, pi, ob, K)
+    # a point whose remaining views disagree still, or seen once, goes
+    off = np.zeros(len(X), bool)
+    np.logical_or.at(off, pi, ~(e <= thr))
+    off |= np.bincount(pi, minlength=len(X)) < 2
+    keep = ~off
+    remap = -np.ones(len(X), np.int64)
+    remap[keep] = np.arange(int(keep.sum()))
+    sel = keep[pi]
+    ci, pi, ob, e = ci[sel], remap[pi[sel]], ob[sel], e[sel]
+    return X[keep], (ci, pi, ob), e, {"outlier_observations": n_bad,
+                                      "outlier_points": int(off.sum()),
+                                      "outlier_threshold_px": thr}
+
+
+def _not_placed(cams, placed_idx, tracks, reasons):
+    """``[{"image", "reason"}]`` for every frame the reconstruction left out."""
+    vis = tracks.visibility()
+    out = []
+    for f in sorted(set(range(len(cams))) - {int(i) for i in placed_idx}):
+        why = reasons.get(f) or (f"it has {int(vis[f].sum())} verified tracks; the "
+                                 "reconstruction could not place it")
+        out.append({"image": cams[f].name, "reason": why})
+    return out
+
+
 def _mean_by(idx, values, n):
     s = np.bincount(idx, weights=values, minlength=n)
     c = np.bincount(idx, minlength=n)
@@ -309,7 +388,8 @@ def _track_extras(tr):
         "median_length": st["median_length"], "lengths": st["lengths"].tolist(),
         "alive": st["alive"].tolist(), "born": st["born"].tolist(),
         "died": st["died"].tolist(),
-        **{k: st[k] for k in ("klt", "links", "joined", "klt_steps_rejected") if k in st}}}
+        **{k: st[k] for k in ("klt", "links", "joined", "klt_steps_rejected",
+                              "shared_observations_dropped") if k in st}}}
 
 
 # --------------------------------------------------------------------------------------------
@@ -331,7 +411,7 @@ def run_factorization(capture, params, progress=None, cancelled=None):
         if ortho:
             raise InputError("the perspective (Sturm-Triggs) factorization needs a perspective "
                              "camera; use camera_model=affine on the orthographic rig")
-        return _perspective_factorization(capture, cams, tr, K, progress, cancelled)
+        return _perspective_factorization(capture, cams, tr, K, known, progress, cancelled)
     cands, placed, arms = factorization_cameras(tr.uv, K, ortho,
                                                 known_scale=K[0, 0] if known else None)
     report(progress, 0.9, "factorization done")
@@ -344,30 +424,56 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     uvp = tr.uv[idx][:, ok]
     ci, pi, ob, _ = _observations(uvp, np.ones(len(idx), bool), X[ok])
     Ks = np.repeat(K[None], len(idx), axis=0)
+    Xk = X[ok]
     if ortho:
         Ks[:, 0, 0] = Ks[:, 1, 1] = s[idx]
-        pred = np.einsum("fki,ni->fnk", Rs[idx][:, :2], X[ok]) + ts[idx][:, None, :2]
+        pred = np.einsum("fki,ni->fnk", Rs[idx][:, :2], Xk) + ts[idx][:, None, :2]
         pred = pred * s[idx][:, None, None] + K[:2, 2]
         e = np.linalg.norm(pred[ci, pi] - ob, axis=1)
+        # gross outliers leave the model (the affine shape is kept: no re-intersection)
+        thr = gross_outlier_threshold(e)
+        bad = e > thr
+        n_bad = int(bad.sum())
+        ci, pi, ob, e = ci[~bad], pi[~bad], ob[~bad], e[~bad]
+        keep = np.bincount(pi, minlength=len(Xk)) >= 2
+        remap = -np.ones(len(Xk), np.int64)
+        remap[keep] = np.arange(int(keep.sum()))
+        sel = keep[pi]
+        ci, pi, ob, e, Xk = ci[sel], remap[pi[sel]], ob[sel], e[sel], Xk[keep]
+        counts = {"outlier_observations": n_bad, "outlier_points": int((~keep).sum()),
+                  "outlier_threshold_px": thr}
     else:
-        e = reprojection_errors(Rs[idx], ts[idx], X[ok], ci, pi, ob, K)
-    perr = _mean_by(pi, e, int(ok.sum()))
-    extras = {"metrics": {"reprojection_rms_px": float(np.sqrt(np.mean(e ** 2) / 2)),
+        Xk, (ci, pi, ob), e, counts = _reject_outliers(Rs[idx], ts[idx], Xk, ci, pi, ob, K,
+                                                       retriangulate=False)
+    perr = _mean_by(pi, e, len(Xk))
+    extras = {"metrics": {**reprojection_summary(e), **counts,
                           "affine_rms_px": arms, "frames_placed": int(placed.sum()),
-                          "points": int(ok.sum())}, **_track_extras(tr)}
+                          "points": int(len(Xk)), **_factorization_focal(K, known, ortho),
+                          "images_not_placed": _not_placed(cams, idx, tr, {})},
+              **_track_extras(tr)}
     necker = None
     if ortho:
-        other = necker_reverse(Rs[idx], X[ok])
+        other = necker_reverse(Rs[idx], Xk)
         necker = (other[0], ts[idx], other[1])
-    result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], X[ok], Ks,
+    result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], Xk, Ks,
                      np.zeros((len(idx), 2)), ortho, (ci, pi, ob), perr, extras, necker)
     report(progress, 1.0, "done")
     return result
 
 
-def _perspective_factorization(capture, cams, tr, K, progress, cancelled):
+def _factorization_focal(K, known, orthographic):
+    """The focal-length entries of a factorization's metrics (it does not estimate f)."""
+    if orthographic:
+        return {}
+    return {"focal_px": float(K[0, 0]), "focal_px_start": float(K[0, 0]),
+            "focal_source": "given" if known else
+            "the start value (factorization does not estimate the focal length)"}
+
+
+def _perspective_factorization(capture, cams, tr, K, known, progress, cancelled):
+    reasons = {}
     Rs, ts, X, placed = sturm_triggs_cameras(tr.uv, K, progress=subrange(progress, 0.7, 0.95),
-                                             cancelled=cancelled)
+                                             cancelled=cancelled, reasons=reasons)
     idx = np.nonzero(placed)[0]
     ok = np.isfinite(X[:, 0])
     ci, pi, ob, keep = _observations(tr.uv[idx][:, ok], np.ones(len(idx), bool), X[ok])
@@ -375,9 +481,12 @@ def _perspective_factorization(capture, cams, tr, K, progress, cancelled):
     remap = -np.ones(int(ok.sum()), dtype=np.int64)
     remap[keep] = np.arange(int(keep.sum()))
     pi = remap[pi]
-    e = reprojection_errors(Rs[idx], ts[idx], Xk, ci, pi, ob, K)
-    extras = {"metrics": {"reprojection_rms_px": float(np.sqrt(np.mean(e ** 2) / 2)),
-                          "frames_placed": int(len(idx)), "points": int(len(Xk))},
+    Xk, (ci, pi, ob), e, counts = _reject_outliers(Rs[idx], ts[idx], Xk, ci, pi, ob, K,
+                                                   retriangulate=True)
+    extras = {"metrics": {**reprojection_summary(e), **counts,
+                          "frames_placed": int(len(idx)), "points": int(len(Xk)),
+                          **_factorization_focal(K, known, False),
+                          "images_not_placed": _not_placed(cams, idx, tr, reasons)},
               **_track_extras(tr)}
     result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], Xk,
                      np.repeat(K[None], len(idx), axis=0), np.zeros((len(idx), 2)), False,
@@ -395,7 +504,11 @@ def run_bundle_adjustment(capture, params, progress=None, cancelled=None):
                          "orbit use the factorization method")
     K = _initial_K(cams[0], known, params["focal_px"])
     tr = _track(capture, params, subrange(progress, 0.0, 0.5), cancelled, K if known else None)
-    refine_focal = bool(params["refine_focal"]) or not known
+    focal_start = float(K[0, 0])
+    focal_source = capture.rig_params.get("focal_source", "given" if known else "estimated")
+    # a focal length read from EXIF is a good start, not a calibration: refine it
+    refine_focal = bool(params["refine_focal"]) or not known or focal_source == "exif"
+    reasons = {}
     if params["init"] == "factorization":
         cands, placed, _ = factorization_cameras(tr.uv, K, False)
         best = None
@@ -418,22 +531,35 @@ def run_bundle_adjustment(capture, params, progress=None, cancelled=None):
         _, Rs, ts, X, K = best
     elif params["init"] == "sturm_triggs":
         Rs, ts, X, placed = sturm_triggs_cameras(tr.uv, K, progress=subrange(progress, 0.5, 0.7),
-                                                 cancelled=cancelled)
+                                                 cancelled=cancelled, reasons=reasons)
     else:
         Rs, ts, X, placed = incremental_reconstruction(
             tr.uv, K, huber_px=params["huber_px"], progress=subrange(progress, 0.5, 0.7),
-            cancelled=cancelled)
+            cancelled=cancelled, reasons=reasons)
     check_cancelled(cancelled)
-    res, cidx, pidx, obs = refine(Rs, ts, X, tr.uv, K, placed, refine_focal,
-                                  bool(params["refine_distortion"]), params["huber_px"],
-                                  params["max_iterations"], subrange(progress, 0.7, 0.95),
-                                  cancelled)
+    refine_dist = bool(params["refine_distortion"])
+    if refine_focal and refine_dist:
+        # focal length and distortion trade off against each other: settle the focal length
+        # of the pinhole model first, then add k1, k2 from there
+        res, cidx, pidx, _ = refine(Rs, ts, X, tr.uv, K, placed, True, False, params["huber_px"],
+                                    params["max_iterations"], subrange(progress, 0.7, 0.8),
+                                    cancelled)
+        Rs, ts, X = Rs.copy(), ts.copy(), X.copy()
+        Rs[cidx], ts[cidx], X[pidx], K = res.Rs, res.ts, res.points, res.K[0]
+    res, cidx, pidx, obs = refine(Rs, ts, X, tr.uv, K, placed, refine_focal, refine_dist,
+                                  params["huber_px"], params["max_iterations"],
+                                  subrange(progress, 0.8 if refine_focal and refine_dist else 0.7,
+                                           0.95), cancelled)
     ci, pi, ob = obs
     e = np.linalg.norm(res.residuals, axis=1)
     perr = _mean_by(pi, e, len(pidx))
-    extras = {"metrics": {"reprojection_rms_px": res.rms, "cost": res.cost,
+    extras = {"metrics": {**reprojection_summary(e), "cost": res.cost,
                           "iterations": res.iterations, "frames_placed": int(len(cidx)),
                           "points": int(len(pidx)), "focal_px": float(res.K[0, 0, 0]),
+                          "focal_source": ("refined" if focal_source == "given" else
+                                           focal_source) if refine_focal else "given",
+                          "focal_px_start": focal_start,
+                          "images_not_placed": _not_placed(cams, cidx, tr, reasons),
                           "k1": float(res.dist[0, 0]), "k2": float(res.dist[0, 1]),
                           "ba_seconds": res.seconds}, **_track_extras(tr)}
     result = _result(capture, [cams[i] for i in cidx], res.Rs, res.ts, res.points, res.K,

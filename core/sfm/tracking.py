@@ -202,6 +202,42 @@ def filter_tracks(tracks, min_length=3):
     return Tracks(uv, tracks.start[keep], tracks.end[keep], stats)
 
 
+def drop_shared_observations(tracks, tol_px=0.5):
+    """One track per image feature: where tracks meet within ``tol_px`` in one frame, only the
+    longest keeps its observation there.
+
+    Two tracks on one image position would become two 3D points sharing one 2D observation
+    (SIFT gives a keypoint once per dominant orientation; two KLT tracks can slide onto one
+    corner). Returns a new :class:`Tracks`; ``stats["shared_observations_dropped"]`` counts the
+    observations removed.
+    """
+    from scipy.spatial import cKDTree
+    uv = tracks.uv.copy()
+    vis = np.all(np.isfinite(uv), axis=2)
+    lengths = vis.sum(axis=0)
+    dropped = 0
+    for f in range(uv.shape[0]):                   # loop over frames; pairs found by a k-d tree
+        ids = np.nonzero(vis[f])[0]
+        if len(ids) < 2:
+            continue
+        pairs = cKDTree(uv[f, ids]).query_pairs(float(tol_px), output_type="ndarray")
+        if not len(pairs):
+            continue
+        a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
+        # the shorter of each pair loses this observation (ties: the later track)
+        lose = np.where((lengths[a] > lengths[b]) | ((lengths[a] == lengths[b]) & (a < b)), b, a)
+        lose = np.unique(lose)
+        uv[f, lose] = np.nan
+        dropped += len(lose)
+    vis = np.all(np.isfinite(uv), axis=2)
+    lengths = vis.sum(axis=0)
+    stats = dict(tracks.stats, lengths=lengths, alive=vis.sum(1),
+                 shared_observations_dropped=int(dropped),
+                 mean_length=float(lengths.mean()) if len(lengths) else 0.0,
+                 median_length=float(np.median(lengths)) if len(lengths) else 0.0)
+    return Tracks(uv, tracks.start, tracks.end, stats)
+
+
 def track_plot_rows(tracks, every=1):
     """Rows for the lecture's track plot: (frame, track index, u, v) of every ``every``-th frame.
 

@@ -77,7 +77,7 @@ def test_bundle_adjustment_places_every_rendered_frame(demo_orbit):
     assert met["rotation_error_deg_mean"] < 0.5
     assert met["rotation_error_deg_max"] < 1.0
     assert met["center_error_max_frac_diameter"] < 0.01
-    assert met["reprojection_rms_px"] < 0.6
+    assert met["reprojection_rms_per_axis_px"] < 0.6
     assert min(res.extras["track_stats"]["alive"]) > 50        # tracks in every frame
 
 

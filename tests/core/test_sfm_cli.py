@@ -111,7 +111,12 @@ def test_sfm_input_errors_are_one_line(tmp_path, capsys):
     (broken / "f1.jpg").write_bytes(b"not a jpeg")
     _one_line_error(["sfm", str(broken), "--out", out, "--focal-px", "300"], capsys,
                     "f1.jpg is not a readable JPG image")
-    _one_line_error(["sfm", str(broken), "--out", out], capsys, "--focal-px")
+    plain = tmp_path / "plain"                        # PNG files: no EXIF focal length
+    plain.mkdir()
+    for i in range(3):
+        write_png(str(plain / f"f{i}.png"), np.full((48, 64), 0.5))
+    _one_line_error(["sfm", str(plain), "--out", out], capsys, "no EXIF focal length")
+    _one_line_error(["sfm", str(plain), "--out", out], capsys, "--focal-px")
     _one_line_error(["sfm", str(broken), "--out", out, "--focal-px", "-5"], capsys,
                     "positive")
     assert not os.path.exists(out)

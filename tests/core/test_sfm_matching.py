@@ -89,7 +89,7 @@ def test_bundle_adjustment_places_every_frame_of_wide_steps(wide_steps):
     assert met["frames_placed"] == 24
     assert met["rotation_error_deg_max"] < 2.0               # KLT alone: 12 degrees
     assert met["center_error_max_frac_diameter"] < 0.02
-    assert met["reprojection_rms_px"] < 0.6
+    assert met["reprojection_rms_per_axis_px"] < 0.6
     assert res.extras["track_stats"]["klt"]["tracks"] > 0
 
 
@@ -103,4 +103,4 @@ def test_perspective_factorization_places_every_frame_of_wide_steps(wide_steps):
     assert met["rotation_error_deg_mean"] < 1.0
     assert met["rotation_error_deg_max"] < 2.5
     assert met["center_error_max_frac_diameter"] < 0.02
-    assert met["reprojection_rms_px"] < 0.6
+    assert met["reprojection_rms_per_axis_px"] < 0.6
