@@ -307,7 +307,7 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
         Estimate the focal length (the rig's ``known_intrinsics`` false).
     params : dict, optional
         Method parameters; ``refine_distortion`` defaults to True here (photographs) unless
-        ``estimate_focal``.
+        ``estimate_focal``, ``min_track_length`` to 2.
 
     Returns
     -------
@@ -331,6 +331,11 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
         # unless the focal length itself starts from nothing (a guess, no EXIF): focal length,
         # distortion and depth then trade off too freely (a 300 px orbit went to 780 px)
         params.setdefault("refine_distortion", not estimate_focal)
+    if "min_track_length" in {p.name for p in m.params}:
+        # photographs are matched across all pairs and every match is checked by the epipolar
+        # geometry: a point seen in two images is as sound as COLMAP's two-view tracks (on the
+        # 23 monstree photos 8916 points instead of 4023, 0.38 px against 0.47 px)
+        params.setdefault("min_track_length", 2)
     values = m.resolve(params)
     _check_run_memory(cap, f"{m.name} on {images_dir}")
     summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,
