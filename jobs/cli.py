@@ -573,8 +573,14 @@ def main(argv=None):
             print(f"scanlab: error: {describe_os_error(err)}", file=sys.stderr)
             return EXIT_USER_ERROR
         except KeyboardInterrupt:
+            from ..core.signals import defer_sigint
             name = f" ({received[-1].name})" if received else ""
-            print(f"scanlab: interrupted; no partial output was left{name}", file=sys.stderr)
+            try:
+                with defer_sigint():  # a second Ctrl-C while saying so: no traceback
+                    print(f"scanlab: interrupted; no partial output was left{name}",
+                          file=sys.stderr)
+            except (OSError, KeyboardInterrupt):  # the terminal is gone (SIGHUP)
+                pass
             return 128 + (int(received[-1]) if received else 2)
 
 

@@ -238,6 +238,9 @@ def _plan_methods(path, entries, rigs, max_runs, n_objects):
             except ScanLabError as err:
                 raise InputError(f"{where}: {err}") from None
             folder = run_folder_name(label, {k: values[k] for k in keys})
+            if folder == "capture":  # beside the run folders: a run must not replace it
+                raise InputError(f"{where}: the run folder would be named 'capture', the "
+                                 "folder of the capture itself; give another label")
             for r in fits:
                 runs.append({"rig": r["label"], "method": m.name, "folder": folder,
                              "parameters": given, "values": values})

@@ -134,7 +134,8 @@ def capture_task(task, out, force=False):
         from ...core.io.images import write_png
         with _BPY_LOCK:
             t0, cpu0 = time.perf_counter(), time.process_time()
-            with atomic_folder(folder, overwrite=True, what="capture") as tmp:
+            with atomic_folder(folder, overwrite=True, what="capture",
+                               inputs=[task["spec"]]) as tmp:
                 api.capture(task["spec"], rig=task["kind"], out=tmp,
                             object_name=task["object_name"], settings=task["settings"],
                             overwrite=True)
@@ -188,7 +189,8 @@ def method_task(run, capture_info, out, force=False):
         cap = Capture.load(capture_info["folder"])
         m = registry.get(run["method"])
         t0, cpu0 = time.perf_counter(), time.process_time()
-        with atomic_folder(folder, overwrite=True, what="output folder") as tmp:
+        with atomic_folder(folder, overwrite=True, what="output folder",
+                           inputs=[capture_info["folder"]]) as tmp:
             extra = {"capture_s": capture_info["seconds"]} if capture_info["seconds"] else {}
             summary = runner.run_and_save(cap, m, run["values"], tmp, None, None, extra)
             files = summary["files"] + _write_preview(tmp, cap)

@@ -341,3 +341,11 @@ def test_the_memory_limit_covers_the_run_before_it_starts(tmp_path, capsys, monk
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.01")
     code, _, err = run_main(capsys, *_stereo(pair, "--force"))
     assert "over the limit" in one_error_line(code, err)
+
+
+def test_a_run_folder_named_capture_is_refused(tmp_path):
+    """It would replace the capture it reads (DIR/<object>/<rig>/capture)."""
+    from scanlab.jobs.batch import load_plan
+    path = _plan(tmp_path, "[[objects]]\nname = 'demo'\n", "label = 'capture'\n")
+    with pytest.raises(InputError, match="named 'capture'"):
+        load_plan(path)
