@@ -19,7 +19,8 @@ from ..core.signals import interruption_point
 from .runner import (evaluate_result, fuse_and_save, reconstruct_capture, run_and_save,
                      save_result)
 
-__all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "save_result", "evaluate_result"]
+__all__ = ["stereo", "capture", "reconstruct", "sfm", "scan", "merge", "save_result",
+           "evaluate_result"]
 
 
 def _as_image(a, what):
@@ -286,6 +287,40 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
     return reconstruct_capture(cap, m, values, out, options, overwrite, progress, cancelled,
                                inputs=[capture_dir])
+
+
+def merge(scans, out, method="tsdf", params=None, overwrite=False, progress=None,
+          cancelled=None):
+    """Many scans of unknown pose into one mesh (``scanlab merge``).
+
+    Coarse registration of every pair (FPFH + RANSAC beside ICP from the scans' own frames),
+    robust ICP, rejection of pairs that disagree with the rest, global relaxation and a
+    volumetric merge (:mod:`core.surface.merge`).
+
+    Parameters
+    ----------
+    scans : list of str
+        PLY point clouds with normals, or ScanLab result folders (``result.ply``).
+    out : str
+        The mesh (PLY), in the first scan's frame; ``OUT.merge.json`` beside it holds the
+        poses, per-pair residuals and the loop-closure error before and after relaxation.
+    method : {"tsdf", "poisson"}
+    params : mapping, optional
+        :data:`core.surface.merge.MERGE_PARAMS` values.
+
+    Returns
+    -------
+    dict
+        ``mesh`` (Mesh), ``report`` (the merge.json body), ``report_path``.
+    """
+    from ..core.surface.merge import merge_files
+    scans = [os.fspath(p) for p in (scans or [])]
+    report_path = os.path.splitext(os.fspath(out))[0] + ".merge.json"
+    check_output(out, scans, overwrite, "mesh file", file=True)
+    check_output(report_path, scans, overwrite, "merge report", file=True)
+    mesh, body = merge_files(scans, out, method, _mapping(params, "params"),
+                             report_path=report_path, progress=progress, cancelled=cancelled)
+    return {"mesh": mesh, "report": body, "report_path": os.path.abspath(report_path)}
 
 
 def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_focal=False,

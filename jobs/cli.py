@@ -197,6 +197,20 @@ def _parser():
                    "with no rough initial alignment")
     s.add_argument("--force", action="store_true")
 
+    s = sub.add_parser("merge", help="many scans of unknown pose into one mesh: coarse "
+                       "registration, ICP of every overlapping pair, global relaxation, "
+                       "volumetric merge; MESH.merge.json holds the poses and residuals")
+    s.add_argument("scans", nargs="+", metavar="SCAN",
+                   help="PLY point clouds (with normals) or ScanLab result folders")
+    s.add_argument("--out", required=True, metavar="MESH.ply",
+                   help="the merged mesh, in the first scan's frame")
+    s.add_argument("--method", default="tsdf", choices=("tsdf", "poisson"))
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="voxel_frac, min_overlap, coarse, ransac_iterations, icp_method, "
+                   "icp_trim, relax_iterations, samples; tsdf: resolution, voxel_size, "
+                   "truncation; poisson: depth, screening, trim")
+    s.add_argument("--force", action="store_true")
+
     s = sub.add_parser("mesh", help="a watertight mesh from oriented points (Poisson or TSDF)")
     s.add_argument("points", metavar="POINTS.ply")
     s.add_argument("--method", default="poisson", choices=("poisson", "tsdf"))
@@ -479,6 +493,28 @@ def _cmd_align(args, progress):
     return 0
 
 
+def _cmd_merge(args, progress):
+    from .api import merge
+    done = merge(args.scans, args.out, args.method, _parse_set(args.set), overwrite=args.force,
+                 progress=progress)
+    mesh, body, report_path = done["mesh"], done["report"], done["report_path"]
+    for note in body["notes"]:
+        print(f"note: {note}")
+    for p in body["pairs"]:
+        if p["used"]:
+            print(f"pair {p['scans'][0]} - {p['scans'][1]}: overlap {p['overlap']:.2f}, "
+                  f"rmse {p['rmse_m']:.3g} m, residual {p['residual_before_m']:.3g} -> "
+                  f"{p['residual_after_m']:.3g} m")
+    lb, la = body["loop_closure_before"], body["loop_closure_after"]
+    print(f"loop closure: {lb['rms_m']:.3g} m rms before relaxation, {la['rms_m']:.3g} m after")
+    for name in body["unmatched"]:
+        print(f"warning: {name} overlaps no scan connected to {body['frame']}; left out "
+              "(move it roughly into place, or try --set min_overlap=0.1)")
+    print(f"{args.method}: {len(mesh.vertices)} vertices, {len(mesh.faces)} faces written to "
+          f"{args.out} ({body['frame']}'s frame); report {report_path}")
+    return 0
+
+
 _MESH_PARAMS = {"depth": int, "screening": float, "trim": float, "resolution": int,
                 "voxel_size": float, "truncation": float}
 
@@ -552,7 +588,7 @@ def main(argv=None):
     handler = {"methods": lambda a, p: _cmd_methods(a), "scan": _cmd_scan,
                "capture": _cmd_capture, "reconstruct": _cmd_reconstruct,
                "stereo": _cmd_stereo, "evaluate": _cmd_evaluate, "demo": _cmd_demo, "batch": _cmd_batch,
-               "export": _cmd_export, "align": _cmd_align, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture,
+               "export": _cmd_export, "align": _cmd_align, "merge": _cmd_merge, "mesh": _cmd_mesh, "import-capture": _cmd_import_capture,
                "sfm": _cmd_sfm}[args.command]
     # SIGTERM and SIGHUP end a run as Ctrl-C does: the same clean-up, nothing partial left
     with interrupting_signals() as received, warnings.catch_warnings():

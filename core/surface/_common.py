@@ -57,6 +57,13 @@ def kdtree(points):
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 
+def query_workers(n):
+    """``workers`` for a k-d tree query of ``n`` points: all cores for large queries, one for
+    small ones (starting threads costs more than a query of a few thousand points, and ICP
+    queries small clouds hundreds of times)."""
+    return -1 if n > 20000 else 1
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _covariances(points, idx):
     n, k = idx.shape

@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import InputError
 from ..progress import check_cancelled, report
 from ._common import (_covariances, as_normals, as_points, diagonal, estimate_normals, kdtree,
-                      rigid, rodrigues)
+                      query_workers, rigid, rodrigues)
 
 METHODS = ("point_to_plane", "point_to_point")
 
@@ -199,7 +199,7 @@ def _pairs(p, tree, tgt, nrm, boundary, gate, trim, robust, closest):
     """Pairs of the moved source points ``p``: source indices, partner points, weights, the
     robust sigma of the inliers' distances to their nearest samples and the weighted mean
     squared distance to the partners."""
-    d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
+    d, j = tree.query(p, workers=query_workers(len(p)), distance_upper_bound=gate)
     ok = np.isfinite(d)
     if boundary is not None:
         ok[ok] &= ~boundary[j[ok]]
@@ -380,7 +380,7 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         for it in range(int(max_iterations)):
             check_cancelled(cancelled)
             p = p_all @ T[:3, :3].T + T[:3, 3]
-            d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
+            d, j = tree.query(p, workers=query_workers(len(p)), distance_upper_bound=gate)
             ok = np.isfinite(d)
             if boundary is not None:
                 ok[ok] &= ~boundary[j[ok]]
@@ -408,7 +408,7 @@ def icp(source, target, *, init=None, method="point_to_plane", max_distance=None
         report(progress, (level + 1) / levels, f"icp level {level + 1}/{levels}")
     # final pairing at full resolution for the figures
     p = src @ T[:3, :3].T + T[:3, 3]
-    d, j = tree.query(p, workers=-1, distance_upper_bound=gate)
+    d, j = tree.query(p, workers=query_workers(len(p)), distance_upper_bound=gate)
     ok = np.flatnonzero(np.isfinite(d))
     if len(ok) < 6:
         raise InputError("icp: the aligned clouds do not overlap")

@@ -11,7 +11,7 @@ RANSAC: each source point is matched to the target point with the nearest featur
 hypothesis is the Kabsch transform of three random matches whose pairwise distances agree
 within 10 % (the edge-length check rejects most wrong triples before any counting); its score
 is the number of matches it brings within ``inlier_distance``. The best few hypotheses are
-refined by ICP and judged by :func:`overlap` on the clouds themselves, beside the start
+refined by ICP and judged by :func:`tight_overlap` on the clouds themselves, beside the start
 (identity) refined the same way, so a good initial alignment is never lost to a coarse one.
 
 :func:`align_pair` (``scanlab align``, and every pair of ``scanlab merge``) is coarse to fine
@@ -28,7 +28,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..progress import check_cancelled
-from ._common import as_normals, as_points, diagonal, estimate_normals, kdtree, transform_points
+from ._common import (as_normals, as_points, diagonal, estimate_normals, kdtree, query_workers,
+                      transform_points)
 
 #: Bins per angle of the feature histograms (3 x 11 = 33 values per point).
 FPFH_BINS = 11
@@ -258,9 +259,9 @@ class CoarseAlignment:
     transform : (4, 4) float64
         Source onto target, refined by ICP.
     overlap : float
-        :func:`overlap` of the aligned source on the target (share of source points).
+        :func:`tight_overlap` of the aligned source on the target (share of source points).
     rmse : float
-        ICP inlier RMSE (metres).
+        NaN (the fine ICP of :func:`align_pair` gives the RMSE).
     source : str
         Which start won: ``"initial"`` or ``"features"``.
     matches : int
@@ -275,31 +276,19 @@ class CoarseAlignment:
     inliers: int
 
 
-def overlap(src_pts, src_nrm, tgt_tree, tgt_nrm, T, distance, max_angle_deg=30.0,
-            plane_distance=None):
-    """Share of the source points that land on the target after the transform ``T`` (4, 4).
-
-    A point counts when a target sample lies within ``distance`` (metres), the two normals
-    agree within ``max_angle_deg`` and the point is within ``plane_distance`` (metres, default
-    ``distance / 6``) of that sample's tangent plane. The tight plane test is what tells a
-    true alignment from a wrong one that merely lays smooth surfaces close to each other.
-    """
-    p = transform_points(T, src_pts)
-    d, j = tgt_tree.query(p, distance_upper_bound=distance, workers=-1)
-    ok = np.isfinite(d)
-    if not ok.any():
-        return 0.0
-    jj = j[ok]
-    n = src_nrm[ok] @ np.asarray(T)[:3, :3].T
-    nq = tgt_nrm[jj]
-    plane = np.abs(np.einsum("ij,ij->i", p[ok] - tgt_tree.data[jj], nq))
-    limit = distance / 6.0 if plane_distance is None else plane_distance
-    agree = (np.einsum("ij,ij->i", n, nq) > np.cos(np.radians(max_angle_deg))) & (plane < limit)
-    return float(agree.sum() / len(src_pts))
+def surface_noise(points, normals, tree, k=8):
+    """Robust noise and spacing of a scan (metres): the median distance of a point from the
+    centroid of its ``k`` neighbours along its normal, and the median nearest-neighbour
+    distance."""
+    d, j = tree.query(points, k=k + 1, workers=query_workers(len(points)))
+    c = points[j[:, 1:]].mean(axis=1)
+    noise = float(np.median(np.abs(np.einsum("ij,ij->i", points - c, normals))))
+    return noise, float(np.median(d[:, 1]))
 
 
 def prepare(points, normals=None, voxel=None, what="scan", features=True):
-    """Downsampled oriented cloud and its FPFH for :func:`coarse_align`.
+    """A scan ready for :func:`align_pair`: the cloud itself with its k-d tree, noise and
+    spacing, and its voxel-downsampled copy (with FPFH for :func:`coarse_align`).
 
     Parameters
     ----------
@@ -314,7 +303,9 @@ def prepare(points, normals=None, voxel=None, what="scan", features=True):
     Returns
     -------
     dict
-        ``points``, ``normals``, ``features`` (or None), ``tree``, ``voxel``.
+        Downsampled ``points``, ``normals``, ``features`` (or None), ``tree``, ``voxel``;
+        full-resolution ``full_points``, ``full_normals``, ``full_tree``, ``noise``,
+        ``spacing`` (metres).
     """
     p = as_points(points, what, min_count=10)
     n = estimate_normals(p, orient="outward") if normals is None else \
@@ -327,17 +318,58 @@ def prepare(points, normals=None, voxel=None, what="scan", features=True):
                          f"{voxel:.3g} m voxels; the voxel is too large for the scan")
     tree = kdtree(dp)
     feats = fpfh(dp, dn, 5.0 * voxel, tree=tree) if features else None
-    return {"points": dp, "normals": dn, "features": feats, "tree": tree, "voxel": float(voxel)}
+    full_tree = kdtree(p)
+    noise, spacing = surface_noise(p, n, full_tree)
+    return {"points": dp, "normals": dn, "features": feats, "tree": tree, "voxel": float(voxel),
+            "full_points": p, "full_normals": n, "full_tree": full_tree, "noise": noise,
+            "spacing": spacing}
 
 
-def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0, icp_params=None,
-                 cancelled=None):
+def tight_overlap(src, tgt, T, max_angle_deg=30.0):
+    """Share of ``src``'s points (full resolution) that lie on ``tgt``'s surface after ``T``:
+    a target sample within three spacings, normals within ``max_angle_deg``, and the point
+    within three times the two scans' noise of that sample's tangent plane.
+
+    Judged against the scans' own noise, this tells a true alignment from a wrong one that
+    lays smooth surfaces roughly onto each other (which a voxel-level test cannot).
+
+    Parameters
+    ----------
+    src, tgt : dict
+        From :func:`prepare`.
+    T : (4, 4) array
+        Source onto target.
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    T = np.asarray(T, dtype=np.float64)
+    p = transform_points(T, src["full_points"])
+    reach = 3.0 * max(src["spacing"], tgt["spacing"])
+    d, j = tgt["full_tree"].query(p, distance_upper_bound=reach,
+                                  workers=query_workers(len(p)))
+    ok = np.flatnonzero(np.isfinite(d))
+    if len(ok) == 0:
+        return 0.0
+    jj = j[ok]
+    nq = tgt["full_normals"][jj]
+    plane = np.abs(np.einsum("ij,ij->i", p[ok] - tgt["full_points"][jj], nq))
+    tol = 3.0 * (src["noise"] + tgt["noise"]) + 1e-3 * reach
+    facing = np.einsum("ij,ij->i", src["full_normals"][ok] @ T[:3, :3].T, nq) > \
+        np.cos(np.radians(max_angle_deg))
+    return float(np.count_nonzero(facing & (plane < tol)) / len(p))
+
+
+def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0,
+                 method="point_to_plane",
+                 trim=0.9, cancelled=None):
     """Align prepared scan ``src`` onto ``tgt`` without (or despite) an initial alignment.
 
     Parameters
     ----------
     src, tgt : dict
-        From :func:`prepare` (same voxel).
+        From :func:`prepare` (same voxel, with features).
     init : (4, 4) array, optional
         The user's rough alignment (default identity); refined and kept when it beats the
         feature-based starts.
@@ -345,51 +377,53 @@ def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0, ic
         RANSAC hypotheses drawn.
     candidates : int
         Best RANSAC hypotheses refined by ICP.
-    icp_params : dict, optional
-        Passed to :func:`icp`.
 
     Returns
     -------
     CoarseAlignment
+        The start whose ICP-refined pose has the highest :func:`tight_overlap`.
     """
-    from .icp import icp
-    voxel = src["voxel"]
-    init = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
-    icp_params = dict(icp_params or {})
-    icp_params.setdefault("levels", 2)
     from scipy.spatial import cKDTree
+    init = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
+    if src["features"] is None or tgt["features"] is None:
+        raise InputError("coarse_align: prepare the scans with features=True")
+    voxel = src["voxel"]
     ftree = cKDTree(tgt["features"])
-    _, nn = ftree.query(src["features"], workers=-1)
+    _, nn = ftree.query(src["features"])
     # mutual nearest features where there are enough of them (fewer wrong matches)
-    back = cKDTree(src["features"]).query(tgt["features"], workers=-1)[1]
+    back = cKDTree(src["features"]).query(tgt["features"])[1]
     mutual = back[nn] == np.arange(len(nn))
     sel = np.flatnonzero(mutual) if mutual.sum() >= 30 else np.arange(len(nn))
     ps = np.ascontiguousarray(src["points"][sel])
     pt = np.ascontiguousarray(tgt["points"][nn[sel]])
     check_cancelled(cancelled)
     best = _ransac(ps, pt, int(iterations), 1.5 * voxel, 0.9, int(seed), int(candidates))
-    starts = [("initial", init, 0)]
+    starts = [("initial", _refine_coarse(src, tgt, init, "point_to_point", trim, cancelled), 0)]
     for row in best:
         if row[0] >= 3:
             T = np.eye(4)
             T[:3, :3] = row[1:10].reshape(3, 3)
             T[:3, 3] = row[10:13]
-            starts.append(("features", T, int(row[0])))
+            # a feature start is already within a voxel or two: point-to-plane is quick there
+            starts.append(("features", _refine_coarse(src, tgt, T, method, trim, cancelled),
+                           int(row[0])))
     chosen = None
-    for name, T0, score in starts:
+    for name, T, score in starts:
         check_cancelled(cancelled)
-        try:
-            res = icp(src["points"], tgt["points"], init=T0, target_normals=tgt["normals"],
-                      **icp_params)
-        except InputError:
-            continue
-        ov = overlap(src["points"], src["normals"], tgt["tree"], tgt["normals"],
-                     res.transform, 1.5 * voxel)
+        ov = tight_overlap(src, tgt, T)
         if chosen is None or ov > chosen.overlap + 1e-9:
-            chosen = CoarseAlignment(res.transform, ov, res.rmse, name, len(sel), score)
-    if chosen is None:
-        return CoarseAlignment(init, 0.0, float("inf"), "initial", len(sel), 0)
+            chosen = CoarseAlignment(T, ov, float("nan"), name, len(sel), score)
     return chosen
+
+
+def _refine_coarse(src, tgt, T, method, trim, cancelled):
+    """ICP of the downsampled clouds from ``T`` (``T`` itself when too few pairs)."""
+    from .icp import icp
+    try:
+        return icp(src["points"], tgt["points"], init=T, target_normals=tgt["normals"],
+                   method=method, trim=trim, levels=1, cancelled=cancelled).transform
+    except InputError:
+        return np.asarray(T, dtype=np.float64)
 
 
 @dataclass
@@ -405,7 +439,7 @@ class PairAlignment:
     fitness : float
         Share of the source points paired at the end.
     overlap : float
-        :func:`overlap` of the downsampled clouds at the final pose.
+        :func:`tight_overlap` at the final pose.
     start : str
         ``"initial"`` or ``"features"``.
     inliers : (M,) int64
@@ -448,44 +482,31 @@ def align_pair(source, target, source_normals=None, target_normals=None, *, init
     PairAlignment
     """
     from .icp import icp
-    src = as_points(source, "align source", min_count=10)
-    tgt = as_points(target, "align target", min_count=10)
     init = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
     if init.shape != (4, 4) or not np.all(np.isfinite(init)):
         raise InputError("align: init must be a finite 4x4 matrix")
-    if voxel is None:
-        voxel = voxel_frac * max(diagonal(src), diagonal(tgt))
     if prepared is None:
-        sn = None if source_normals is None else as_normals(source_normals, len(src),
-                                                             "align source normals")
-        tn = None if target_normals is None else as_normals(target_normals, len(tgt),
-                                                             "align target normals")
-        prepared = (prepare(src, sn, voxel, "align source", features=coarse),
-                    prepare(tgt, tn, voxel, "align target", features=coarse))
+        src = as_points(source, "align source", min_count=10)
+        tgt = as_points(target, "align target", min_count=10)
+        if voxel is None:
+            voxel = voxel_frac * max(diagonal(src), diagonal(tgt))
+        prepared = (prepare(src, source_normals, voxel, "align source", features=coarse),
+                    prepare(tgt, target_normals, voxel, "align target", features=coarse))
     ps, pt = prepared
-    coarse_kw = {"method": "point_to_point", "trim": trim, "levels": 2}
     if coarse:
         ca = coarse_align(ps, pt, init=init, iterations=ransac_iterations, seed=seed,
-                          icp_params=coarse_kw, cancelled=cancelled)
-        T, ov, start = ca.transform, ca.overlap, ca.source
+                          method=method, trim=trim, cancelled=cancelled)
+        T, start = ca.transform, ca.source
     else:
         # point-to-point on the downsampled clouds first: its energy falls monotonically, so
         # from a far start it cannot take the large wrong steps a linearised point-to-plane
-        # step takes on thin parts; point-to-plane then finishes on all points
-        try:
-            T = icp(ps["points"], pt["points"], init=init, target_normals=pt["normals"],
-                    cancelled=cancelled, **coarse_kw).transform
-        except InputError:
-            T = init  # too few downsampled pairs: the full-resolution ICP tries from here
-        ov = overlap(ps["points"], ps["normals"], pt["tree"], pt["normals"], T, 1.5 * voxel)
-        start = "initial"
+        # step takes on thin parts; the chosen method then finishes on all points
+        T, start = _refine_coarse(ps, pt, init, "point_to_point", trim, cancelled), "initial"
     check_cancelled(cancelled)
     fine = {"method": method, "trim": trim}
     if max_distance is not None:
         fine["max_distance"] = max_distance
-    # the target's own normals when it has them (PCA normals of the full cloud otherwise)
-    tn_full = None if target_normals is None else np.asarray(target_normals, np.float64)
-    res = icp(src, tgt, init=T, target_normals=tn_full, cancelled=cancelled, **fine)
-    ov = overlap(ps["points"], ps["normals"], pt["tree"], pt["normals"], res.transform,
-                 1.5 * voxel)
-    return PairAlignment(res.transform, res.rmse, res.fitness, ov, start, res.inliers)
+    res = icp(ps["full_points"], pt["full_points"], init=T, target_normals=pt["full_normals"],
+              cancelled=cancelled, **fine)
+    return PairAlignment(res.transform, res.rmse, res.fitness,
+                         tight_overlap(ps, pt, res.transform), start, res.inliers)
