@@ -93,8 +93,32 @@ def _to_int(value):
     return int(f)
 
 
+class _Parameters:
+    """What a method and a step share: a ``name`` and a ``params`` tuple of :class:`Param`."""
+
+    def _owner(self):  # in messages: "method ssd has no parameter ..."
+        return f"method {self.name}"
+
+    def _where(self):  # in messages: "ssd: parameter window must be ..."
+        return self.name
+
+    def param(self, name):
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise RegistryError(f"{self._owner()} has no parameter {name!r}; its parameters are "
+                            f"{', '.join(p.name for p in self.params) or 'none'}")
+
+    def resolve(self, overrides=None):
+        """Defaults updated by ``overrides`` (name -> value or string), each checked."""
+        values = {p.name: p.default for p in self.params}
+        for name, value in (overrides or {}).items():
+            values[name] = self.param(name).coerce(value, self._where())
+        return values
+
+
 @dataclass(frozen=True)
-class Method:
+class Method(_Parameters):
     """A registered reconstruction method."""
 
     name: str
@@ -106,20 +130,6 @@ class Method:
     summary: str
     pair: Optional[Callable] = None
     label: str = ""
-
-    def param(self, name):
-        for p in self.params:
-            if p.name == name:
-                return p
-        raise RegistryError(f"method {self.name} has no parameter {name!r}; its parameters are "
-                            f"{', '.join(p.name for p in self.params) or 'none'}")
-
-    def resolve(self, overrides=None):
-        """Defaults updated by ``overrides`` (name -> value or string), each checked."""
-        values = {p.name: p.default for p in self.params}
-        for name, value in (overrides or {}).items():
-            values[name] = self.param(name).coerce(value, self.name)
-        return values
 
     def check_rig(self, rig):
         if rig not in self.rigs:
@@ -134,8 +144,36 @@ class Method:
                 "params": [p.to_json() for p in self.params]}
 
 
+@dataclass(frozen=True)
+class Step(_Parameters):
+    """A step applied to results rather than to a capture: a fusion method (``tsdf``,
+    ``poisson``) of ``scan --fuse``, ``reconstruct --fuse``, the operator's Fuse and
+    ``scanlab mesh``. Its parameters are listed like a method's.
+
+    ``job_defaults`` are the values a scan or reconstruction uses where they differ from the
+    parameters' own defaults (the defaults of ``scanlab mesh`` and of the core functions).
+    """
+
+    name: str
+    kind: str
+    params: tuple
+    summary: str
+    job_defaults: tuple = ()
+
+    def _owner(self):
+        return f"{self.kind} {self.name}"
+
+    _where = _owner
+
+    def to_json(self):
+        return {"name": self.name, "kind": self.kind, "summary": self.summary,
+                "job_defaults": dict(self.job_defaults),
+                "params": [p.to_json() for p in self.params]}
+
+
 _METHODS = {}
 _RIGS = {}
+_STEPS = {}
 _NEEDS = {}
 _COVERAGE = {}
 _loaded = False
@@ -150,6 +188,29 @@ def register(method):
                             f"{RESULT_KINDS}")
     _METHODS[method.name] = method
     return method
+
+
+def register_step(step):
+    """Add a :class:`Step` (a fusion method ...); a second step of the same name is an error."""
+    if step.name in _STEPS and _STEPS[step.name] is not step:
+        raise RegistryError(f"step {step.name!r} is registered twice")
+    _STEPS[step.name] = step
+    return step
+
+
+def steps(kind=None):
+    """Registered steps (in registration order), optionally only those of ``kind``."""
+    _ensure_loaded()
+    return [s for s in _STEPS.values() if kind is None or s.kind == kind]
+
+
+def step(name):
+    """The step called ``name``; an unknown name lists the known ones."""
+    _ensure_loaded()
+    if not isinstance(name, str) or name not in _STEPS:
+        raise RegistryError(f"unknown step {name!r}; known steps: "
+                            f"{', '.join(_STEPS) or 'none'}")
+    return _STEPS[name]
 
 
 def register_rig(kind, summary, params=()):
@@ -329,4 +390,5 @@ def to_json():
     """The whole registry as JSON-ready data (``scanlab methods --json``)."""
     return {"methods": [m.to_json() for m in methods()],
             "rigs": [{"kind": r["kind"], "summary": r["summary"],
-                      "params": [p.to_json() for p in r["params"]]} for r in rigs().values()]}
+                      "params": [p.to_json() for p in r["params"]]} for r in rigs().values()],
+            "steps": [s.to_json() for s in steps()]}

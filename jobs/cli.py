@@ -122,8 +122,8 @@ def _parser():
         s.add_argument("--texture-size", type=int, default=1024, metavar="T",
                        help="texture edge in texels (default 1024)")
         s.add_argument("--fuse-set", action="append", metavar="NAME=VALUE",
-                       help="tsdf: resolution (128), voxel_size, truncation; poisson: depth "
-                            "(7), screening, trim")
+                       help="a parameter of the fusion method (repeatable; 'scanlab methods' "
+                            "lists them)")
 
     s = sub.add_parser("scan", help="capture an object with a rig and reconstruct it")
     object_args(s)
@@ -215,7 +215,7 @@ def _parser():
     s.add_argument("points", metavar="POINTS.ply")
     s.add_argument("--method", default="poisson", choices=("poisson", "tsdf"))
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="poisson: depth, screening, trim; tsdf: resolution, voxel_size, truncation")
+                   help="a parameter of the method (repeatable; 'scanlab methods' lists them)")
     s.add_argument("--out", required=True, metavar="MESH.ply")
     s.add_argument("--force", action="store_true")
 
@@ -284,6 +284,15 @@ def _cmd_methods(args):
         print(f"  {kind:<18} {r['summary']}")
         for prm in r["params"]:
             print(f"      --set {prm.name}={prm.default!s:<8} {prm.type.__name__}: {prm.help}")
+    print("\nFusion (use with --fuse, parameters with --fuse-set NAME=VALUE; scanlab mesh "
+          "--method, parameters with --set):")
+    for st in registry.steps("fusion"):
+        print(f"  {st.name:<18} {st.summary}")
+        scan = dict(st.job_defaults)
+        for prm in st.params:
+            extra = f" (scans: {scan[prm.name]})" if prm.name in scan else ""
+            print(f"      --fuse-set {prm.name}={prm.default!s:<8} {prm.type.__name__}: "
+                  f"{prm.help}{extra}")
     return 0
 
 
@@ -309,6 +318,14 @@ def methods_markdown():
     for m in sorted(registry.methods(), key=lambda m: (m.family, m.name)):
         out += [f"### `{m.name}` ({m.family}; rigs: {', '.join(m.rigs)}; result: {m.result})", "",
                 m.summary, ""] + _param_rows(m.params) + [""]
+    out += ["## Fusion", "", "`--fuse NAME` with `--fuse-set NAME=VALUE` (scan, reconstruct, the "
+            "operator's Fuse and Fusion parameters), `scanlab mesh --method NAME` with `--set`.",
+            ""]
+    for st in registry.steps("fusion"):
+        scan = ", ".join(f"`{k}={v}`" for k, v in st.job_defaults)
+        out += [f"### `{st.name}`", "", st.summary + (f"; scans and reconstructions use {scan}"
+                                                      if scan else ""), ""] + \
+            _param_rows(st.params) + [""]
     return "\n".join(out)
 
 
@@ -515,22 +532,21 @@ def _cmd_merge(args, progress):
     return 0
 
 
-_MESH_PARAMS = {"depth": int, "screening": float, "trim": float, "resolution": int,
-                "voxel_size": float, "truncation": float}
-
-
 def _cmd_mesh(args, progress):
-    from ..core.errors import InputError
+    from ..core import registry
+    from ..core.errors import InputError, RegistryError
     from ..core.surface import mesh_file
     _refuse_existing(args.out, args.force, [args.points], "mesh file")
+    step = registry.step(args.method)
+    known = {p.name: p for p in step.params}
     params = {}
     for k, v in _parse_set(args.set).items():
-        if k not in _MESH_PARAMS:
-            raise InputError(f"--set {k}: mesh takes {', '.join(_MESH_PARAMS)}")
+        if k not in known:
+            raise InputError(f"--set {k}: mesh --method {args.method} takes {', '.join(known)}")
         try:
-            params[k] = _MESH_PARAMS[k](v)
-        except ValueError:
-            raise InputError(f"--set {k}={v!r} is not a {_MESH_PARAMS[k].__name__}") from None
+            params[k] = known[k].coerce(v, f"mesh --method {args.method}")
+        except RegistryError as err:
+            raise InputError(str(err)) from None
     mesh = mesh_file(args.points, args.method, args.out, **params)
     print(f"{args.method}: {len(mesh.vertices)} vertices, {len(mesh.faces)} faces written to "
           f"{args.out}")

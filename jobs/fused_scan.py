@@ -22,18 +22,12 @@ Output folder of ``scan --fuse ... --out DIR`` (view 0 is the plain scan, unchan
 import os
 import time
 
-from ..core.errors import InputError
+from ..core import registry
+from ..core.errors import InputError, RegistryError
 from ..core.surface import FUSE_METHODS
 
 #: Rigs whose single capture already sees the object from all around: one view by default.
 ALL_AROUND_RIGS = ("turntable", "ring", "orbit")
-
-#: Fusion parameters (``--fuse-set NAME=VALUE``) per method, with their types.
-FUSE_PARAMS = {"tsdf": {"resolution": int, "voxel_size": float, "truncation": float},
-               "poisson": {"depth": int, "screening": float, "trim": float}}
-
-#: Defaults for scans: grids small enough for the UV atlas to stay quick.
-FUSE_DEFAULTS = {"tsdf": {"resolution": 128}, "poisson": {"depth": 7}}
 
 #: Default number of rig positions for a one-sided rig.
 DEFAULT_VIEWS = 3
@@ -53,8 +47,9 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
     texture_size : int
         Texture edge (texels), 64 - 8192.
     fuse_params : dict, optional
-        ``resolution`` / ``voxel_size`` / ``truncation`` (tsdf), ``depth`` / ``screening`` /
-        ``trim`` (poisson); values or command-line strings.
+        Parameters of the fusion step (``registry.step(fuse).params``: ``resolution`` /
+        ``voxel_size`` / ``truncation`` (tsdf), ``depth`` / ``screening`` / ``trim``
+        (poisson)); values or command-line strings.
 
     Returns
     -------
@@ -80,18 +75,17 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
             not 64 <= int(texture_size) <= 8192:
         raise InputError(f"--texture-size {texture_size!r} must be a whole number from 64 "
                          "to 8192")
-    params = dict(FUSE_DEFAULTS.get(fuse, {}))
-    known = FUSE_PARAMS.get(fuse, {})
+    step = registry.step(fuse) if fuse is not None else None
+    params = dict(step.job_defaults) if step else {}
+    known = {p.name: p for p in step.params} if step else {}
     for k, v in (fuse_params or {}).items():
         if k not in known:
             raise InputError(f"--fuse-set {k}: {fuse or 'texture without --fuse'} takes "
                              f"{', '.join(known) or 'no parameters'}")
         try:
-            params[k] = known[k](float(v)) if known[k] is int else known[k](v)
-        except (TypeError, ValueError):
-            raise InputError(f"--fuse-set {k}={v!r} is not a {known[k].__name__}") from None
-        if known[k] is int and float(v) != params[k]:
-            raise InputError(f"--fuse-set {k}={v!r} must be a whole number")
+            params[k] = known[k].coerce(v, f"--fuse-set {fuse}")
+        except RegistryError as err:
+            raise InputError(str(err)) from None
     if "voxel_size" in params:
         params.pop("resolution", None)
     return {"fuse": fuse, "texture": bool(texture), "views": int(views),

@@ -317,9 +317,9 @@ def make_operator():
             description="UV-unwrap the mesh (xatlas) and bake a texture from the captured "
                         "images"),
         "fuse_params": bpy.props.StringProperty(
-            name="Fusion parameters", description="NAME=VALUE pairs: depth, screening, trim "
-                                                  "(Poisson); resolution, voxel_size, "
-                                                  "truncation (TSDF)"),
+            name="Fusion parameters", description="NAME=VALUE pairs: " + "; ".join(
+                f"{', '.join(p.name for p in st.params)} ({st.name})"
+                for st in registry.steps("fusion"))),
         "texture_size": bpy.props.IntProperty(
             name="Texture size", default=1024, min=64, max=8192,
             description="Edge of the baked texture (texels)"),

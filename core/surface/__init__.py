@@ -17,8 +17,8 @@ One module per step:
   model of scans with its accuracy), :func:`align_files` (``scanlab align``),
   :func:`mesh_file` (``scanlab mesh``).
 
-These are steps applied to results, not capture methods, so nothing is registered in
-:mod:`core.registry`.
+These are steps applied to results, not capture methods: :mod:`.methods` registers the two
+fusion methods as :class:`core.registry.Step` entries with their parameters.
 """
 
 from ._common import estimate_normals, signed_volume, vertex_normals
@@ -30,6 +30,7 @@ from .poisson import poisson_reconstruct
 from .texture import (bake_texture, rasterize, render_textured, sample_texture, uv_atlas,
                       write_textured)
 from .tsdf import extract_mesh, tsdf_from_points, tsdf_fuse
+from . import methods  # noqa: F401,E402 - registers the fusion steps
 
 __all__ = [
     "icp", "align_pairs_global", "Alignment", "GlobalAlignment",

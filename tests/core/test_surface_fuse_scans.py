@@ -153,7 +153,8 @@ def test_scan_options_are_checked_before_anything_runs(tmp_path, capsys):
                         ({"fuse": "tsdf", "views": 0}, "from 1 to 36"),
                         ({"texture": True, "views": 2}, "needs --fuse"),
                         ({"fuse": "tsdf", "fuse_params": {"depth": 7}}, "takes resolution"),
-                        ({"fuse": "poisson", "fuse_params": {"depth": "7.5"}}, "whole number"),
+                        ({"fuse": "poisson", "fuse_params": {"depth": "7.5"}}, "depth must be an integer"),
+                        ({"fuse": "poisson", "fuse_params": {"depth": 12}}, "above its maximum"),
                         ({"texture": True, "texture_size": 10}, "64")):
         with pytest.raises(InputError, match=msg):
             resolve_options("stereo", **kwargs)
@@ -162,6 +163,39 @@ def test_scan_options_are_checked_before_anything_runs(tmp_path, capsys):
     assert main(["scan", "sphere", "--rig", "tof", "--method", "tof", "--views", "2",
                  "--out", str(out)]) == 2
     assert "needs --fuse" in capsys.readouterr().err and not out.exists()
+
+
+def test_fusion_parameters_are_the_registry_s(tmp_path, capsys):
+    """The fusion methods and their parameters are one list (core.registry steps): the option
+    check, scanlab mesh --set and docs/methods.md all take it from there."""
+    from scanlab.core import registry
+    from scanlab.core.io.ply import write_ply
+    from scanlab.core.surface import FUSE_METHODS
+    from scanlab.jobs.cli import main, methods_markdown
+    from scanlab.jobs.fused_scan import resolve_options
+    steps = {s.name: s for s in registry.steps("fusion")}
+    assert sorted(steps) == sorted(FUSE_METHODS)
+    md = methods_markdown()
+    for st in steps.values():
+        assert f"### `{st.name}`" in md
+        for p in st.params:
+            assert f"| `{p.name}` | {p.type.__name__} |" in md
+        # every parameter is accepted by the option check, coerced to its type
+        for p in st.params:
+            value = 9 if p.type is int else 0.01
+            assert resolve_options("stereo", fuse=st.name,
+                                   fuse_params={p.name: str(value)})["params"][p.name] == value
+    pts, nrm = sphere_points(2000, radius=0.5, seed=1)[:2]
+    write_ply(tmp_path / "points.ply", pts, normals=nrm)
+    out = tmp_path / "mesh.ply"
+    # a Poisson parameter given to tsdf: one line naming tsdf's own (it reached the core
+    # function as an unexpected keyword before)
+    assert main(["mesh", str(tmp_path / "points.ply"), "--method", "tsdf", "--set", "depth=6",
+                 "--out", str(out)]) == 2
+    assert "mesh --method tsdf takes resolution, voxel_size, truncation" in capsys.readouterr().err
+    assert main(["mesh", str(tmp_path / "points.ply"), "--method", "poisson", "--set",
+                 "depth=11", "--out", str(out)]) == 2
+    assert "depth = 11 is above its maximum 10" in capsys.readouterr().err and not out.exists()
 
 
 def test_fusion_memory_is_checked_before_more_views(scans, monkeypatch):
