@@ -292,8 +292,12 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
     if isinstance(result, R.CameraSet):
         obj = import_points(result.points.points, name, result.points.colors,
                             collection=collection, metadata=meta)
+        # photographs: each recovered camera shows its photo as background image
+        images_dir = result.extras.get("images_dir")
         for cam in result.cameras:
-            import_camera(cam, collection=collection, parent=obj)
+            photo = os.path.join(images_dir, cam.name) if images_dir else None
+            import_camera(cam, collection=collection, parent=obj,
+                          background=photo if photo and os.path.isfile(photo) else None)
         _camera_set_paths(result, name, obj, collection, capture)
         return obj
     raise InputError(f"cannot import a {type(result).__name__}; ScanLab imports DepthMap, "
@@ -385,8 +389,10 @@ def import_animated_camera(cameras, name, collection=RESULTS_COLLECTION, parent=
     return obj
 
 
-def import_camera(camera, collection=RESULTS_COLLECTION, parent=None):
-    """A Blender camera object that renders ``camera`` (the scene's resolution is kept)."""
+def import_camera(camera, collection=RESULTS_COLLECTION, parent=None, background=None):
+    """A Blender camera object that renders ``camera`` (the scene's resolution is kept).
+
+    ``background``: an image file shown behind the camera's view (its photograph)."""
     from .convert import camera_to_blender
 
     scene = bpy.context.scene
@@ -401,6 +407,11 @@ def import_camera(camera, collection=RESULTS_COLLECTION, parent=None):
     finally:
         (r.resolution_x, r.resolution_y, r.resolution_percentage, r.pixel_aspect_x,
          r.pixel_aspect_y) = saved
+    if background is not None:
+        bg = data.background_images.new()
+        bg.image = bpy.data.images.load(os.fspath(background), check_existing=True)
+        bg.frame_method = "FIT"
+        data.show_background_images = True
     if parent is not None:
         mw = obj.matrix_world.copy()
         obj.parent = parent

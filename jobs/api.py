@@ -324,7 +324,7 @@ def merge(scans, out, method="tsdf", params=None, overwrite=False, progress=None
 
 
 def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_focal=False,
-        params=None, overwrite=False, progress=None, cancelled=None):
+        params=None, overwrite=False, progress=None, cancelled=None, blend=False):
     """Structure from motion on a folder of photographs (one sequence, no known poses).
 
     The images (PNG/JPEG, sorted by name, one size) become an in-memory ``orbit`` capture
@@ -343,6 +343,9 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     params : dict, optional
         Method parameters; ``refine_distortion`` defaults to True here (photographs) unless
         ``estimate_focal``, ``min_track_length`` to 2.
+    blend : bool
+        Also write ``scene.blend`` (needs ``bpy``): a camera per placed photo with the photo as
+        its background image, the sparse points, the animated camera and the camera path.
 
     Returns
     -------
@@ -373,8 +376,21 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
         params.setdefault("min_track_length", 2)
     values = m.resolve(params)
     _check_run_memory(cap, f"{m.name} on {images_dir}")
-    summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,
-                                  inputs=[images_dir])
+    if not blend:
+        summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,
+                                      inputs=[images_dir])
+    else:
+        _start_blender()
+        from ..addon import scene
+        from ..addon.importers import import_result
+        with atomic_folder(out, overwrite=overwrite, what="output folder",
+                           inputs=[images_dir]) as tmp:
+            summary = run_and_save(cap, m, values, tmp, progress, cancelled)
+            scene.reset_scene()
+            import_result(summary["result"], f"{m.name} sfm")
+            write_blend(os.path.join(tmp, "scene.blend"))
+            summary["files"].append("scene.blend")
+        summary["out"] = os.path.abspath(out)
     summary["frames"] = len(cap.frames)
     return summary
 

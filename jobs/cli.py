@@ -165,6 +165,8 @@ def _parser():
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="a method parameter (see 'scanlab methods')")
     s.add_argument("--force", action="store_true", help="replace an existing output folder")
+    s.add_argument("--blend", action="store_true", help="also write DIR/scene.blend: a camera "
+                   "per placed photo with the photo as background image, and the sparse points")
 
     s = sub.add_parser("stereo", help="disparity of a rectified image pair, as a PFM")
     s.add_argument("left", metavar="LEFT")
@@ -363,7 +365,7 @@ def _cmd_sfm(args, progress):
     from . import api
     summary = api.sfm(args.images, args.out, method=args.method, focal_px=args.focal_px,
                       estimate_focal=args.estimate_focal, params=_parse_set(args.set),
-                      overwrite=args.force, progress=progress)
+                      overwrite=args.force, progress=progress, blend=args.blend)
     _print_summary(summary)
     cm = summary["metrics"].get("cameras", {})
     if "frames_placed" in cm:

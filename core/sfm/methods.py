@@ -294,6 +294,8 @@ def _result(capture, cams_true, Rs, ts, X, Ks, dist, orthographic, obs, point_er
         return write_colmap_model(folder, cameras, Xw, ci, pi, ob, dist=dist, errors=point_err)
 
     cloud = PointCloud(Xw, attributes={"reprojection_error": point_err.astype(np.float32)})
+    if capture.meta.get("source") == "photos" and capture.meta.get("folder"):
+        extras["images_dir"] = capture.meta["folder"]    # the photos, by camera (file) name
     return CameraSet(cameras, cloud, extras={"similarity": sim_json, "write_model": write_model,
                                              "metrics": metrics, **extras})
 

@@ -120,6 +120,24 @@ def test_normal_map_and_camera_set(empty_scene):
     np.testing.assert_allclose(back.center, cam.center, atol=1e-5)
 
 
+def test_camera_set_of_photographs_shows_each_photo_behind_its_camera(empty_scene, tmp_path):
+    from scanlab.core.io.images import write_png
+    cams = [_camera(), _camera()]
+    cams[1].name = "IMG_2.png"
+    cams[0].name = "IMG_1.png"
+    write_png(tmp_path / "IMG_1.png", np.full((30, 40), 0.5))     # IMG_2.png is missing
+    cs = R.CameraSet(cams, R.PointCloud(np.zeros((3, 3))), extras={"images_dir": str(tmp_path)})
+    obj = importers.import_result(cs, "photos")
+    by_name = {c.data.name: c for c in obj.children
+               if c.type == "CAMERA" and c.get("scanlab_result") != "animated_camera"}
+    first, second = by_name["IMG_1.png"].data, by_name["IMG_2.png"].data
+    assert first.show_background_images and len(first.background_images) == 1
+    assert bpy.path.abspath(first.background_images[0].image.filepath) == \
+        str(tmp_path / "IMG_1.png")
+    assert first.background_images[0].image.size[:] == (40, 30)
+    assert len(second.background_images) == 0 and not second.show_background_images
+
+
 def test_import_ply(empty_scene, tmp_path):
     path = tmp_path / "m.ply"
     write_ply(path, np.eye(3), colors=np.eye(3), faces=np.array([[0, 1, 2]]))

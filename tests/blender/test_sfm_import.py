@@ -1,5 +1,7 @@
 """A CameraSet in Blender: camera objects, one animated camera and the true and recovered paths."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -81,3 +83,28 @@ def test_no_true_path_without_true_poses(empty_scene, run):
     _, res = run
     obj = importers.import_result(res, "sfm")                # no capture: no truth to show
     assert "scanlab_true_path" not in obj and "scanlab_recovered_path" in obj
+
+
+def test_sfm_blend_holds_a_camera_per_photo_with_its_background(empty_scene, tmp_path):
+    """`scanlab sfm --blend`: photos in, a scene with one camera per placed photo showing that
+    photo behind it, and the sparse points."""
+    from scanlab.core.io.images import write_png
+    from scanlab.jobs import cli
+    cap = render_orbit_capture(frames=24, width=200, height=150, focal_px=300.0, seed=3)
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for i in range(8):                                    # 8 frames 15 degrees apart
+        write_png(str(folder / f"view_{i:03d}.png"), cap.image(i, gray=True))
+    out = tmp_path / "run"
+    assert cli.main(["sfm", str(folder), "--out", str(out), "--focal-px", "300", "--blend"]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out / "scene.blend"))
+    cams = [o for o in bpy.data.objects if o.type == "CAMERA"
+            and o.get("scanlab_result") != "animated_camera"]
+    assert sorted(o.data.name for o in cams) == [f"view_{i:03d}.png" for i in range(8)]
+    for o in cams:                                        # loop over cameras
+        bg = o.data.background_images
+        assert o.data.show_background_images and len(bg) == 1
+        assert os.path.normpath(bpy.path.abspath(bg[0].image.filepath)) == \
+            str(folder / o.data.name)
+    points = [o for o in bpy.data.objects if o.get("scanlab_result") == "cameras"]
+    assert len(points) == 1 and len(points[0].data.vertices) > 100
