@@ -38,6 +38,7 @@ PAIRS = {
     ("turntable", "space_carving"): {"acc": 1.5, "comp": 90.0},
     ("turntable", "visual_hull"): {},
     ("turntable", "voxel_coloring"): {"comp": 60.0},
+    ("ring", "space_carving"): {"acc": 1.5, "comp": 90.0},
     ("ring", "pmvs"): {"acc": 0.5, "comp": 80.0},
     ("ring", "plane_sweep"): {"acc": 1.0},
     ("structured_light", "phase_shift"): {"acc": 0.1},
@@ -121,9 +122,11 @@ def run_one(obj, rig, method, folder):
 
 
 def verdict(row):
-    target = PAIRS.get((row["rig"], row["method"]), {})
+    target = PAIRS.get((row["rig"], row["method"]))
     if row["status"] != "ok":
         return "failed"
+    if not target:
+        return "no number"
     misses = []
     if "acc" in target and row.get("accuracy_pct", 1e9) > target["acc"]:
         misses.append(f"acc > {target['acc']} %")

@@ -164,6 +164,7 @@ TRUST_ROTATION_DEG = 1.0
 TRUST_CENTRE_FRAC = 0.005
 TRUST_DEPTH_COVERAGE = 0.5
 TRUST_COMPLETENESS_GAP = 0.3
+TRUST_ACCURACY_REL = 0.05
 
 
 def trust(metrics, frames=None):
@@ -173,7 +174,8 @@ def trust(metrics, frames=None):
     fit the tracks (reprojection RMS under :data:`TRUST_REPROJECTION_PX`); a depth map covers
     most of the object's pixels. With ground truth: the poses agree with the true ones
     (mean rotation error under :data:`TRUST_ROTATION_DEG`, centres within
-    :data:`TRUST_CENTRE_FRAC` of the orbit), and the completeness is not far below the
+    :data:`TRUST_CENTRE_FRAC` of the orbit), 90 % of the points lie within
+    :data:`TRUST_ACCURACY_REL` of the diagonal, and the completeness is not far below the
     coverage predicted for the rig (``coverage_predicted``; not for the sparse points of
     structure from motion): the method failed on surface it could see.
 
@@ -209,6 +211,10 @@ def trust(metrics, frames=None):
         reasons.append(f"only {depth['coverage'] * 100:.0f} % of the object's pixels have a "
                        "depth")
     surf = metrics.get("surface") or {}
+    if surf.get("accuracy_rel") is not None and not cams and \
+            surf["accuracy_rel"] > TRUST_ACCURACY_REL:
+        reasons.append(f"90 % of the points only within {surf['accuracy_rel'] * 100:.3g} % of "
+                       "the diagonal of the true surface")
     pred = metrics.get("coverage_predicted") or {}
     if surf.get("completeness") is not None and pred.get("share") is not None and \
             not cams and surf["completeness"] < pred["share"] - TRUST_COMPLETENESS_GAP:

@@ -271,3 +271,7 @@ register_needs("space_carving", "turntable", limit=(
     "a turntable has two rings at most: on a cup-like object space carving stays short of "
     "1.5 % / 90 % (the deep cup: 3.7 % / 64 %); --rig ring fits six rings for it"))
 del _method
+register_needs("bundle_adjustment", "orbit", limit=(
+    "on a thin tube (the zoo's knot) bundle adjustment converged to wrong poses both at the "
+    "defaults (60 frames, 160x120: 156 deg mean rotation error, every frame placed) and at 24 "
+    "frames of 200x150; metrics.json trust says when it happens"))

@@ -36,6 +36,11 @@ def test_each_failure_is_named():
     assert t["reasons"] == ["only 30 % of the object's pixels have a depth"]
     t = trust({"surface": {"completeness": 0.4}, "coverage_predicted": {"share": 0.9}})
     assert t["reasons"] == ["completeness 40 % against the 90 % the rig lets the method see"]
+    # the faint pebble with ssd at the defaults, as measured: 10.78 % of the diagonal
+    t = trust({"surface": {"accuracy_rel": 0.1078, "completeness": 0.175},
+               "coverage_predicted": {"share": 0.253}})
+    assert t["reasons"] == ["90 % of the points only within 10.8 % of the diagonal of the "
+                            "true surface"]
     # sparse structure-from-motion points are not held to a completeness
     assert trust({"cameras": {"frames_placed": 5}, "surface": {"completeness": 0.01},
                   "coverage_predicted": {"share": 0.9}}, frames=5)["trustworthy"]
