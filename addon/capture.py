@@ -159,7 +159,14 @@ def _render(scene, path):
     with deferred("render"), blender_log_hidden():
         bpy.ops.render.render(write_still=True, scene=scene.name)
     if not os.path.isfile(path):
-        raise FileFormatError(f"Cycles did not write {path}")
+        import shutil
+        try:  # the usual cause: the temporary folder's disk is full
+            free = shutil.disk_usage(os.path.dirname(path)).free
+        except OSError:
+            free = None
+        why = f" (its disk has {free / 1024 ** 2:.0f} MB free)" if free is not None and \
+            free < 256 * 1024 ** 2 else ""
+        raise FileFormatError(f"Cycles did not write {path}{why}")
 
 
 # --- render set-up ----------------------------------------------------------------------------

@@ -98,7 +98,15 @@ def deferred(stage):
 def interruption_point(stage):
     """Send this process a stop signal at ``stage`` when ``SCANLAB_TEST_INTERRUPT_AT`` names it
     (tests). ``SCANLAB_TEST_INTERRUPT_SIGNAL`` picks the signal (``SIGINT``, the default,
-    ``SIGTERM`` or ``SIGHUP``)."""
+    ``SIGTERM`` or ``SIGHUP``).
+
+    Parameters
+    ----------
+    stage : str
+        The stage's name: ``before-blender``, ``blender-import``, ``blender-started``,
+        ``output-folder``, ``reset-scene``, ``load-object``, ``render``, ``result-saved``,
+        ``save-blend``.
+    """
     if os.environ.get("SCANLAB_TEST_INTERRUPT_AT") == stage:
         _send_test_signal()
 

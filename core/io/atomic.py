@@ -18,8 +18,20 @@ _WRITE_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EFBIG, errno.ENA
 
 
 def describe_os_error(err, path=None):
-    """One line naming the path and the cause of an ``OSError`` ("cannot write X: No space
-    left on device")."""
+    """One line naming the path and the cause of an ``OSError``.
+
+    Parameters
+    ----------
+    err : OSError
+    path : str, optional
+        The path to name (default: ``err.filename``).
+
+    Returns
+    -------
+    str
+        ``"cannot write X: No space left on device"`` for the errors of a location that cannot
+        take the output, ``"X: cause"`` for the others.
+    """
     name = path or err.filename or "?"
     cause = err.strerror or str(err) or type(err).__name__
     name = os.fsdecode(name) if isinstance(name, bytes) else name
@@ -353,6 +365,16 @@ def scratch_folder(prefix):
 
     Folders of the same prefix left by processes of this machine that no longer run (SIGKILL,
     a crash inside Blender, where no clean-up runs) are removed first, so they do not pile up.
+
+    Parameters
+    ----------
+    prefix : str
+        The start of the folder's name (``"scanlab-render"``).
+
+    Returns
+    -------
+    str
+        The absolute path of the new, empty folder.
     """
     base = tempfile.gettempdir()
     _remove_stale_partials(base, None, prefix=f"{prefix}-{_host()}-")
