@@ -16,7 +16,9 @@ Output folder of ``scan --fuse ... --out DIR`` (view 0 is the plain scan, unchan
                                     attribute weight (tsdf) or density (poisson))
     DIR/mesh_texture.png, mesh.obj, mesh.mtl   with --texture
     DIR/metrics.json                gains "fused": accuracy of the mesh against the ground
-                                    truth, holes, texture coverage and PSNR, timings
+                                    truth, holes, texture coverage and PSNR, timings (and
+                                    "pose_noise" with --fuse-set pose_noise_deg/_frac: the
+                                    motions applied, the registered poses' errors, loop closure)
 """
 
 import os
@@ -28,6 +30,21 @@ from ..core.surface import FUSE_METHODS
 
 #: Rigs whose single capture already sees the object from all around: one view by default.
 ALL_AROUND_RIGS = ("turntable", "ring", "orbit")
+
+#: ``--fuse-set`` settings that make the fusion blind to the views' poses: each view after
+#: the first is moved (the object turned between views) by ``pose_noise_deg`` about a random
+#: axis through the object's centre and ``pose_noise_frac`` of its diagonal in a random
+#: direction, amounts the fusion is not told; the views are registered back by the merge
+#: pipeline (:func:`core.surface.merge.register_scans`) before they are fused.
+POSE_NOISE_PARAMS = (
+    registry.Param("pose_noise_deg", float, 0.0, "rotation of every view after the first "
+                   "about a random axis through the object (deg), not told to the fusion",
+                   0.0, 180.0),
+    registry.Param("pose_noise_frac", float, 0.0, "shift of every view after the first "
+                   "(share of the object's diagonal), not told to the fusion", 0.0, 1.0),
+    registry.Param("pose_noise_seed", int, 0, "seed of the random axes and directions",
+                   0, None),
+)
 
 #: Default number of rig positions for a one-sided rig.
 DEFAULT_VIEWS = 3
@@ -78,6 +95,8 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
     step = registry.step(fuse) if fuse is not None else None
     params = dict(step.job_defaults) if step else {}
     known = {p.name: p for p in step.params} if step else {}
+    if step:
+        known.update({p.name: p for p in POSE_NOISE_PARAMS})
     for k, v in (fuse_params or {}).items():
         if k not in known:
             raise InputError(f"--fuse-set {k}: {fuse or 'texture without --fuse'} takes "
@@ -88,8 +107,96 @@ def resolve_options(rig, fuse=None, texture=False, views=None, texture_size=1024
             raise InputError(str(err)) from None
     if "voxel_size" in params:
         params.pop("resolution", None)
+    noise = {p.name: params.pop(p.name) for p in POSE_NOISE_PARAMS if p.name in params}
+    if noise:
+        noise = {p.name: noise.get(p.name, p.default) for p in POSE_NOISE_PARAMS}
+        if int(views) < 2:
+            raise InputError("--fuse-set pose_noise_* needs --views 2 or more (view 0 stays "
+                             "put, the others are moved)")
     return {"fuse": fuse, "texture": bool(texture), "views": int(views),
-            "texture_size": int(texture_size), "params": params}
+            "texture_size": int(texture_size), "params": params, "pose_noise": noise or None}
+
+
+def register_noisy_views(results, captures, noise, progress=None, cancelled=None):
+    """Views 1.. moved by unknown rigid motions, then registered back without being told.
+
+    Moving a view's result by ``M`` is what scanning the object turned by ``M`` from the same
+    rig gives (up to which side of it is seen). Every view is lifted to oriented points,
+    views 1.. are moved by random motions of ``noise["pose_noise_deg"]`` (about a random
+    axis through the object's centre) and ``noise["pose_noise_frac"]`` of the diagonal, and
+    all are registered by :func:`core.surface.merge.register_scans` from the rig's nominal
+    poses, in view 0's frame.
+
+    Parameters
+    ----------
+    results : list of results
+        One per view, world coordinates.
+    captures : list of Capture
+        Their captures (the object box gives the centre and diagonal).
+    noise : dict
+        ``pose_noise_deg``, ``pose_noise_frac``, ``pose_noise_seed``.
+
+    Returns
+    -------
+    results : list of PointCloud
+        The registered views (world = view 0's frame), normals outward; a view that could
+        not be registered is left out (and named in the report).
+    captures : list of Capture
+        The captures of those views.
+    report : dict
+        Applied motions, recovered pose errors (deg, share of the diagonal), pairs, loop
+        closure before / after relaxation, unmatched views.
+    """
+    import numpy as np
+    from ..core.results import PointCloud
+    from ..core.surface._common import rigid, rodrigues, rotation_angle_deg, transform_points
+    from ..core.surface.fuse import _oriented
+    from ..core.surface.merge import register_scans, registration_json
+    lo, hi = (np.asarray(b, np.float64) for b in captures[0].bounds)
+    centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+    rng = np.random.default_rng(int(noise["pose_noise_seed"]))
+    pts, nrm, cols, moves = [], [], [], []
+    for k, res in enumerate(results):
+        part = _oriented(res, estimate=True)
+        if part is None:
+            raise InputError(f"pose noise: view {k} has no valid points to register")
+        axis = rng.normal(size=3)
+        shift = rng.normal(size=3)
+        R = rodrigues(np.radians(noise["pose_noise_deg"]) * axis / np.linalg.norm(axis))
+        M = np.eye(4) if k == 0 else \
+            rigid(R, centre - R @ centre + noise["pose_noise_frac"] * diag *
+                  shift / np.linalg.norm(shift))
+        pts.append(transform_points(M, part[0]))
+        nrm.append(part[1] @ M[:3, :3].T)
+        cols.append(part[2])
+        moves.append(M)
+    names = ["view 0"] + [f"view_{k:02d}" for k in range(1, len(results))]
+    reg = register_scans(pts, nrm, names=names, progress=progress, cancelled=cancelled)
+    out, views = [], []
+    for k, P in enumerate(reg.poses):
+        entry = {"view": names[k]}
+        if k:
+            entry.update(applied_deg=round(rotation_angle_deg(moves[k][:3, :3]), 4),
+                         applied_frac=round(float(np.linalg.norm(
+                             transform_points(moves[k], centre[None])[0] - centre)) / diag, 5))
+        if P is None:
+            entry["registered"] = False
+        else:
+            # the registered pose undoes the motion: P M is identity when exact
+            E = P @ moves[k]
+            entry.update(registered=True,
+                         error_deg=round(rotation_angle_deg(E[:3, :3]), 5),
+                         error_frac=round(float(np.linalg.norm(
+                             transform_points(E, centre[None])[0] - centre)) / diag, 7))
+            c = None if cols[k] is None else np.asarray(cols[k])
+            out.append(PointCloud(transform_points(P, pts[k]), c, nrm[k] @ P[:3, :3].T))
+        views.append(entry)
+    body = registration_json(reg, names)
+    report = {"pose_noise_deg": noise["pose_noise_deg"],
+              "pose_noise_frac": noise["pose_noise_frac"], "views": views,
+              "unmatched": body["unmatched"], "loop_closure_before": body["loop_closure_before"],
+              "loop_closure_after": body["loop_closure_after"], "pairs": body["pairs"]}
+    return out, [captures[k] for k, P in enumerate(reg.poses) if P is not None], report
 
 
 def check_memory(capture, options):

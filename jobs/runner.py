@@ -286,10 +286,19 @@ def fuse_and_save(folder, summary, views, options, progress=None, cancelled=None
     from ..core.surface import fuse_scans, write_textured
     caps = [c for c, _ in views]
     results = [s["result"] for _, s in views]
+    noise_report = None
+    if options.get("pose_noise"):
+        from ..core.progress import subrange
+        from .fused_scan import register_noisy_views
+        results, caps, noise_report = register_noisy_views(
+            results, caps, options["pose_noise"], subrange(progress, 0.0, 0.3), cancelled)
+        progress = subrange(progress, 0.3, 1.0)
     mesh, tex, met = fuse_scans(results, caps, method=options["fuse"],
                                 texture=options["texture"], texture_size=options["texture_size"],
                                 progress=progress, cancelled=cancelled, **options["params"])
     met["params"] = dict(options["params"])
+    if noise_report is not None:
+        met["pose_noise"] = noise_report
     met["files"] = write_textured(folder, mesh, tex) if folder is not None else []
     if len(views) > 1:
         met["view_folders"] = [f"view_{k:02d}" for k in range(1, len(views))]

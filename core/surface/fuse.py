@@ -263,7 +263,8 @@ def fuse_scans(results, captures, method=None, texture=False, texture_size=1024,
         raise InputError("fuse_scans: several scans need a fusion method (tsdf or poisson)")
     timings = {}
     t0 = time.perf_counter()
-    if method == "tsdf" and "bounds" not in params and cap0_bounds(captures) is not None:
+    if method == "tsdf" and "bounds" not in params and cap0_bounds(captures) is not None \
+            and all(isinstance(r, DepthMap) for r in results):
         # the capture's object box (plus a margin) keeps stray depth out of the volume
         params["bounds"] = cap0_bounds(captures)
     if method is not None:

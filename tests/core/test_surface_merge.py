@@ -163,3 +163,31 @@ def test_merge_command_line(tmp_path):
     assert again.returncode != 0 and "--force" in again.stderr
     bad = run("--force", "--set", "min_overlap=3")
     assert bad.returncode != 0 and "min_overlap" in bad.stderr
+
+
+def test_pose_noise_views_are_registered_back():
+    from types import SimpleNamespace
+
+    from scanlab.core.results import PointCloud
+    from scanlab.jobs.fused_scan import register_noisy_views, resolve_options
+    pts, nrm = bumpy_object(30000, center=(0.3, -0.2, 0.5))
+    diag = diagonal(pts)
+    scans = partial_scans(pts, nrm, _ring(6), diag / 120, noise=3e-4 * diag, seed=6)
+    results = [PointCloud(p, None, n) for p, n in scans]
+    caps = [SimpleNamespace(bounds=(pts.min(axis=0), pts.max(axis=0)))] * 6
+    noise = {"pose_noise_deg": 15.0, "pose_noise_frac": 0.05, "pose_noise_seed": 0}
+    out, kept, report = register_noisy_views(results, caps, noise)
+    assert len(out) == 6 and report["unmatched"] == []
+    for v, res, (p, _) in zip(report["views"][1:], out[1:], scans[1:]):
+        assert v["applied_deg"] == pytest.approx(15.0) and v["applied_frac"] == pytest.approx(0.05)
+        assert v["error_deg"] < 0.1 and v["error_frac"] < 5e-4
+        # the registered view lies where the true scan lies (same points, same order)
+        d = np.linalg.norm(res.points - p, axis=1)
+        assert np.sqrt(np.mean(d ** 2)) < 5e-4 * diag
+    opts = resolve_options("tof", "tsdf", views=6,
+                           fuse_params={"pose_noise_deg": "15", "resolution": "96"})
+    assert opts["pose_noise"]["pose_noise_deg"] == 15.0 and "pose_noise_deg" not in opts["params"]
+    with pytest.raises(InputError, match="views"):
+        resolve_options("tof", "tsdf", views=1, fuse_params={"pose_noise_deg": "15"})
+    with pytest.raises(InputError, match="pose_noise"):
+        resolve_options("tof", "tsdf", views=4, fuse_params={"pose_noise_frac": "2"})
