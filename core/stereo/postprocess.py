@@ -163,40 +163,47 @@ def lr_check(disp_left, disp_right, tolerance=1.0):
     return out
 
 
+@njit(cache=True, nogil=True)
+def fill_row(src, mode, out, left, dist_l):
+    """Fill the NaN entries of one scanline ``src`` into ``out`` (see
+    :func:`fill_occlusions`; ``mode`` 0 background, 1 nearest); ``left`` (float32) and
+    ``dist_l`` (int64) are scratch arrays of the row's length."""
+    W = src.shape[0]
+    # nearest valid to the left and to the right of each pixel
+    last = np.float32(np.nan)
+    lx = -1
+    for x in range(W):
+        if np.isfinite(src[x]):
+            last = src[x]
+            lx = x
+        left[x] = last
+        dist_l[x] = x - lx if lx >= 0 else W + 1
+    nxt = np.float32(np.nan)
+    rx = -1
+    for x in range(W - 1, -1, -1):
+        v = src[x]
+        if np.isfinite(v):
+            out[x] = v
+            nxt = v
+            rx = x
+            continue
+        a = left[x]
+        b = nxt
+        if not np.isfinite(a):
+            out[x] = b
+        elif not np.isfinite(b):
+            out[x] = a
+        elif mode == 0:  # background: the smaller disparity (the farther surface)
+            out[x] = a if a < b else b
+        else:            # nearest
+            out[x] = a if dist_l[x] <= rx - x else b
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def _fill(disp, mode, out):
     H, W = disp.shape
     for y in prange(H):
-        # nearest valid to the left and to the right of each pixel
-        left = np.empty(W, np.float32)
-        dist_l = np.empty(W, np.int64)
-        last = np.float32(np.nan)
-        lx = -1
-        for x in range(W):
-            if np.isfinite(disp[y, x]):
-                last = disp[y, x]
-                lx = x
-            left[x] = last
-            dist_l[x] = x - lx if lx >= 0 else W + 1
-        nxt = np.float32(np.nan)
-        rx = -1
-        for x in range(W - 1, -1, -1):
-            v = disp[y, x]
-            if np.isfinite(v):
-                out[y, x] = v
-                nxt = v
-                rx = x
-                continue
-            a = left[x]
-            b = nxt
-            if not np.isfinite(a):
-                out[y, x] = b
-            elif not np.isfinite(b):
-                out[y, x] = a
-            elif mode == 0:  # background: the smaller disparity (the farther surface)
-                out[y, x] = a if a < b else b
-            else:            # nearest
-                out[y, x] = a if dist_l[x] <= rx - x else b
+        fill_row(disp[y], mode, out[y], np.empty(W, np.float32), np.empty(W, np.int64))
 
 
 def fill_occlusions(disp, mode="background"):

@@ -31,6 +31,7 @@ from ..memory import check_allocation
 from ..progress import check_cancelled, report, subrange
 from ..registry import Param
 from .common import POST_PARAMS, RANGE_PARAMS, defaults, finish, prepare
+from .postprocess import fill_row
 
 #: Path cost padding at the ends of the disparity range (int16; never a minimum).
 _BIG = 16000
@@ -58,28 +59,6 @@ def _luminance(left, right, out):
                 out[i // H, y, x] = s / np.float32(C)
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _census(gp, ry, rx, out):
-    """(2, H, W) uint32 census codes of the two edge-padded gray images ``gp`` (2, H + 2 ry,
-    W + 2 rx): bit set where the neighbour is darker than the centre (at most 32
-    neighbours)."""
-    _, H, W = out.shape
-    for i in prange(2 * H):
-        j = i // H
-        y = i % H
-        code = np.zeros(W, np.uint32)
-        ctr = gp[j, y + ry, rx:rx + W]
-        for dy in range(-ry, ry + 1):
-            for dx in range(-rx, rx + 1):
-                if dy == 0 and dx == 0:
-                    continue
-                row = gp[j, y + ry + dy, rx + dx:rx + dx + W]
-                for x in range(W):
-                    code[x] = (code[x] << np.uint32(1)) | np.uint32(row[x] < ctr[x])
-        for x in range(W):
-            out[j, y, x] = code[x]
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _popcount32(v):
     v = v - ((v >> np.uint32(1)) & np.uint32(0x55555555))
@@ -88,17 +67,43 @@ def _popcount32(v):
     return (v * np.uint32(0x01010101)) >> np.uint32(24)
 
 
+@njit(cache=True, nogil=True)
+def _census_row(gp, y, ry, rx, code):
+    """Census codes (uint32, W) of row y of the edge-padded gray image ``gp`` (H + 2 ry,
+    W + 2 rx): bit set where the neighbour is darker than the centre (at most 32
+    neighbours)."""
+    W = code.shape[0]
+    code[:] = 0
+    ctr = gp[y + ry, rx:rx + W]
+    for dy in range(-ry, ry + 1):
+        for dx in range(-rx, rx + 1):
+            if dy == 0 and dx == 0:
+                continue
+            row = gp[y + ry + dy, rx + dx:rx + dx + W]
+            for x in range(W):
+                code[x] = (code[x] << np.uint32(1)) | np.uint32(row[x] < ctr[x])
+
+
 @njit(cache=True, nogil=True, parallel=True)
-def _hamming_volume(cl, crv, off, D, out):
-    """out[y, x, k] = popcount(cl[y, x] ^ cr[y, x - dmin - k]) (uint8); ``crv`` is the right
-    code image padded and reversed along x so that label k reads ``crv[y, off - x + k]``."""
-    H, W = cl.shape
+def _census_volume(gl, gr, ry, rx, dmin, D, P, out):
+    """out[y, x, k] = popcount(census_l[y, x] ^ census_r[y, x - dmin - k]) (uint8), the right
+    codes left or right of the image repeating the edge column. One row at a time: both
+    rows' codes, then the right row padded by P and reversed so that label k reads
+    ``rv[base + k]`` (a loop from 0 over a slice: it vectorises)."""
+    H, W, _ = out.shape
     for y in prange(H):
+        cl = np.empty(W, np.uint32)
+        cr = np.empty(W, np.uint32)
+        _census_row(gl, y, ry, rx, cl)
+        _census_row(gr, y, ry, rx, cr)
+        rv = np.empty(W + 2 * P, np.uint32)
+        for j in range(W + 2 * P):
+            rv[j] = cr[min(max(W - 1 + P - j, 0), W - 1)]
         for x in range(W):
-            a = cl[y, x]
-            base = off - x
+            a = cl[x]
+            base = W - 1 + P - x + dmin
+            r = rv[base:base + D]
             o = out[y, x]
-            r = crv[y, base:base + D]
             for k in range(D):
                 o[k] = np.uint8(_popcount32(a ^ r[k]))
 
@@ -132,11 +137,6 @@ def _box_volume(C, r, out):
                 o[k] = np.uint8(min(v, 255))
 
 
-def _pad_reverse(a, P):
-    idx = np.clip(np.arange(a.shape[-1] + 2 * P) - P, 0, a.shape[-1] - 1)[::-1]
-    return np.ascontiguousarray(a[..., idx])
-
-
 def census_cost(left_gray, right_gray, min_disparity, max_disparity, census_window=5,
                 window=1):
     """Census Hamming costs of a rectified gray pair.
@@ -159,19 +159,14 @@ def census_cost(left_gray, right_gray, min_disparity, max_disparity, census_wind
         the image repeat the first column.
     """
     r = int(census_window) // 2
-    g = np.stack([np.pad(np.ascontiguousarray(a, np.float32), r, mode="edge")
-                  for a in (left_gray, right_gray)])
+    gl, gr = (np.pad(np.ascontiguousarray(a, np.float32), r, mode="edge")
+              for a in (left_gray, right_gray))
     H, W = left_gray.shape
-    codes = np.empty((2, H, W), np.uint32)
-    _census(g, r, r, codes)
-    cl, cr = codes[0], codes[1]
     dmin = int(min_disparity)
     D = int(max_disparity) - dmin + 1
     P = max(abs(int(min_disparity)), abs(int(max_disparity))) + 1
-    crv = _pad_reverse(cr, P)
-    off = crv.shape[1] - 1 - P + dmin
     vol = np.empty((H, W, D), np.uint8)
-    _hamming_volume(cl, crv, off, D, vol)
+    _census_volume(gl, gr, r, r, dmin, D, P, vol)
     if window > 1:
         out = np.empty_like(vol)
         _box_volume(vol, int(window) // 2, out)
@@ -295,10 +290,13 @@ def _aggregate(C, g, P1, P2, edge, diagonals, S_down, S_up):
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _select(Sa, Sb, dmin, uniqueness, subpixel, tol, disp, disp_r, disp_lr):
+def _select(Sa, Sb, dmin, uniqueness, subpixel, tol, fill, disp, disp_r, disp_lr):
     """Left winner (sub-pixel, NaN when not unique) and integer right winner of Sa + Sb, and
-    (``tol`` >= 0) the left winner after the left-right check of each row (NaN where the
-    right winner at x - d differs by more than ``tol``; as :func:`.postprocess.lr_check`).
+    the left winner after the left-right check of each row (``tol`` >= 0: NaN where the
+    right winner at x - d differs by more than ``tol``; as :func:`.postprocess.lr_check`) and
+    the filling of each row (``fill`` 0 background, 1 nearest, -1 none; as
+    :func:`.postprocess.fill_occlusions`) in ``disp_lr``. The row steps run here, in the same
+    parallel loop, because under load every parallel call waits for both cores.
 
     Winners are found as the minimum of ``(cost << 12) | label`` (one int32 min per label,
     ties to the smaller label); the right view's winner of right pixel xr is the minimum of
@@ -312,6 +310,9 @@ def _select(Sa, Sb, dmin, uniqueness, subpixel, tol, disp, disp_r, disp_lr):
     for y in prange(H):
         s = np.empty(D, np.int32)
         rbest = np.full(W, top, np.int32)
+        row = np.empty(W, np.float32)
+        left = np.empty(W, np.float32)
+        dist_l = np.empty(W, np.int64)
         for x in range(W):
             bi = top
             for k in range(D):
@@ -350,16 +351,20 @@ def _select(Sa, Sb, dmin, uniqueness, subpixel, tol, disp, disp_r, disp_lr):
         for xr in range(W):
             v = rbest[xr]
             disp_r[y, xr] = np.float32(dmin + (v & 4095)) if v < top else np.float32(np.nan)
-        if tol >= 0:
-            for x in range(W):
-                d = disp[y, x]
-                disp_lr[y, x] = np.nan
-                if np.isfinite(d):
-                    xr = int(np.floor(x - d + 0.5))
-                    if 0 <= xr < W:
-                        e = disp_r[y, xr]
-                        if np.isfinite(e) and abs(e - d) <= tol:
-                            disp_lr[y, x] = d
+        for x in range(W):
+            d = disp[y, x]
+            row[x] = d
+            if tol >= 0 and np.isfinite(d):
+                row[x] = np.nan
+                xr = int(np.floor(x - d + 0.5))
+                if 0 <= xr < W:
+                    e = disp_r[y, xr]
+                    if np.isfinite(e) and abs(e - d) <= tol:
+                        row[x] = d
+        if fill >= 0:
+            fill_row(row, fill, disp_lr[y], left, dist_l)
+        else:
+            disp_lr[y] = row
 
 
 # --------------------------------------------------------------------------------------------
@@ -455,12 +460,16 @@ def match(left, right, min_disparity, max_disparity, params=None, progress=None,
     disp_r = np.empty((H, W), np.float32)
     disp_lr = np.empty((H, W), np.float32)
     tol = float(p["lr_tolerance"]) if p["lr_check"] else -1.0
-    _select(S_down, S_up, dmin, float(p["uniqueness"]), bool(p["subpixel"]), tol, disp, disp_r,
-            disp_lr)
+    fill = {"none": -1, "background": 0, "nearest": 1}.get(p["fill"])
+    if fill is None:
+        raise InputError(f"fill mode must be 'none', 'background' or 'nearest', got "
+                         f"{p['fill']!r}")
+    _select(S_down, S_up, dmin, float(p["uniqueness"]), bool(p["subpixel"]), tol, fill, disp,
+            disp_r, disp_lr)
     del S_down, S_up
-    # the left-right check ran row by row in _select
-    out = finish(disp_lr if p["lr_check"] else disp, None, dict(p, lr_check=False), L, R, dmin,
-                 dmax, subrange(progress, 0.9, 1.0), cancelled)
+    # the left-right check and the filling ran row by row in _select
+    out = finish(disp_lr, None, dict(p, lr_check=False, fill="none"), L, R, dmin, dmax,
+                 subrange(progress, 0.9, 1.0), cancelled)
     report(progress, 1.0, "done")
     return out, {"disp_raw": disp, "disp_right": disp_r, "p1": p1, "p2": p2}
 

@@ -116,6 +116,30 @@ def test_aggregation_matches_the_recurrence(paths):
     np.testing.assert_array_equal(Sd.astype(np.int64) + Su, ref)
 
 
+@pytest.mark.parametrize("dmin,dmax", [(0, 9), (-3, 4)])
+def test_census_cost_matches_brute_force(dmin, dmax):
+    rng = np.random.default_rng(5)
+    H, W, r = 9, 23, 2
+    gl, gr = (rng.random((H, W)).astype(np.float32) for _ in range(2))
+
+    def codes(g):
+        gp = np.pad(g, r, mode="edge")
+        c = np.zeros((H, W), np.int64)
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                if dy or dx:
+                    c = (c << 1) | (gp[r + dy:r + dy + H, r + dx:r + dx + W] < g)
+        return c
+
+    cl, cr = codes(gl), codes(gr)
+    C = sgm.census_cost(gl, gr, dmin, dmax, 2 * r + 1)
+    assert C.shape == (H, W, dmax - dmin + 1) and C.dtype == np.uint8
+    for k, d in enumerate(range(dmin, dmax + 1)):
+        xr = np.clip(np.arange(W) - d, 0, W - 1)
+        want = np.vectorize(lambda v: bin(v).count("1"))(cl ^ cr[:, xr])
+        np.testing.assert_array_equal(C[:, :, k], want)
+
+
 def test_selection_matches_argmin():
     rng = np.random.default_rng(4)
     H, W, D, dmin = 5, 20, 7, 2
@@ -123,7 +147,7 @@ def test_selection_matches_argmin():
     Sb = rng.integers(0, 300, (H, W, D)).astype(np.uint16)
     disp = np.empty((H, W), np.float32)
     disp_r = np.empty((H, W), np.float32)
-    sgm._select(Sa, Sb, dmin, 0.0, False, -1.0, disp, disp_r, disp.copy())
+    sgm._select(Sa, Sb, dmin, 0.0, False, -1.0, -1, disp, disp_r, disp.copy())
     S = Sa.astype(np.int64) + Sb
     np.testing.assert_array_equal(disp, dmin + S.argmin(axis=2))
     for y in range(H):
@@ -134,11 +158,16 @@ def test_selection_matches_argmin():
             np.testing.assert_equal(disp_r[y, xr], want)
     # the left-right check fused into the selection is lr_check's
     disp_lr = np.empty((H, W), np.float32)
-    sgm._select(Sa, Sb, dmin, 0.0, True, 1.0, disp, disp_r, disp_lr)
+    sgm._select(Sa, Sb, dmin, 0.0, True, 1.0, -1, disp, disp_r, disp_lr)
     np.testing.assert_array_equal(disp_lr, lr_check(disp, disp_r, 1.0))
     assert np.isnan(disp_lr).any() and np.isfinite(disp_lr).any()
+    # and so is the filling after it
+    for mode, name in ((0, "background"), (1, "nearest")):
+        sgm._select(Sa, Sb, dmin, 0.0, True, 1.0, mode, disp, disp_r, disp_lr)
+        np.testing.assert_array_equal(disp_lr, fill_occlusions(lr_check(disp, disp_r, 1.0),
+                                                               name))
     # uniqueness: a pixel whose runner-up (outside +-1) is within 50 % is dropped
-    sgm._select(Sa, Sb, dmin, 50.0, False, -1.0, disp, disp_r, disp.copy())
+    sgm._select(Sa, Sb, dmin, 50.0, False, -1.0, -1, disp, disp_r, disp.copy())
     srt = np.sort(S, axis=2)
     for y in range(H):
         for x in range(W):
