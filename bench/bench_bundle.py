@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from scanlab.core.sfm.bundle import bundle_adjust  # noqa: E402
 from scanlab.core.sfm.geometry import rodrigues, rotation_to_axis_angle  # noqa: E402
-from scanlab.core.sfm.synthetic import observations, orbit_scene  # noqa: E402
+from tests.scenes.sfm import observations, orbit_scene  # noqa: E402
 
 
 def ladybug_like(seed=0):

@@ -24,9 +24,9 @@ import numpy as np  # noqa: E402
 from scanlab.core import registry  # noqa: E402
 from scanlab.core.io.images import write_png  # noqa: E402
 from scanlab.core.metrics import accuracy_completeness  # noqa: E402
-from scanlab.core.multiview.array_synthetic import array_capture  # noqa: E402
+from tests.scenes.stereo_array import array_capture  # noqa: E402
 from scanlab.core.multiview.multibaseline import baseline_curves  # noqa: E402
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noqa: E402
+from tests.scenes.multiview import SpherePit, synthetic_capture  # noqa: E402
 
 
 def _timed(fn):

@@ -39,7 +39,7 @@ def _row(label, seconds, extra=""):
 
 
 def bench_lambertian():
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.lambertian import angular_error, photometric_stereo
     from scanlab.core.photometric.lights import dome_stack
 
@@ -71,7 +71,7 @@ def bench_lambertian():
 
 
 def bench_integrate():
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.integrate import align_depth, integrate_normals
 
     print("depth from normals, 512x512")
@@ -108,7 +108,7 @@ def _spsolve_baseline():
     Depth errors against the true relief after removing the free offset. (Unpreconditioned
     scipy ``cg`` took 55 s here under load 20, so it is left out.)"""
     import scipy.sparse.linalg as spla
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.integrate import (align_depth, nested_dissection,
                                                     normals_to_camera, poisson_system,
                                                     solve_laplacian)
@@ -166,7 +166,7 @@ def _spsolve_baseline():
 
 
 def bench_calibration():
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.calibration import calibrate_lights
     from scanlab.core.photometric.lights import LightArrays
 
@@ -183,7 +183,7 @@ def bench_calibration():
 
 def bench_example_based():
     from scanlab.core import registry
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.lambertian import angular_error
 
     print("glossy bumpy plane (Blinn-Phong ks 0.5, m 30), 12 suns, 256x448 with reference sphere")
@@ -205,7 +205,7 @@ def bench_example_based():
 def bench_helmholtz():
     from scanlab.core import registry
     from scanlab.core.metrics import worst_view_cosine
-    from scanlab.core.photometric import synthetic as S
+    from tests.scenes import photometric as S
     from scanlab.core.photometric.lambertian import angular_error
 
     meth = registry.get("helmholtz")

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from scanlab.core import registry  # noqa: E402
 from scanlab.core.errors import ScanLabError  # noqa: E402
 from scanlab.core.metrics import accuracy_completeness  # noqa: E402
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noqa: E402
+from tests.scenes.multiview import SpherePit, synthetic_capture  # noqa: E402
 
 #: The issue's case: 24 cameras (two rings of 12, at 40 and -25 degrees), 320x240.
 RINGS = ((12, 40.0), (12, -25.0))

@@ -16,7 +16,7 @@ from scanlab.core.camera import Camera, intrinsics, look_at
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.surface import icp, poisson_reconstruct, tsdf_fuse
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
-from scanlab.core.surface.synthetic import (bumpy_object, render_textured_sphere, scan_of, torus_points)
+from tests.scenes.surface import (bumpy_object, render_textured_sphere, scan_of, torus_points)
 
 
 def _o3d():

@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 
 from scanlab.core.multiview.grid import grid_from_bounds  # noqa: E402
 from scanlab.core.multiview.silhouette import carve_silhouettes  # noqa: E402
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture  # noqa: E402
+from tests.scenes.multiview import SpherePit, synthetic_capture  # noqa: E402
 from scanlab.core.multiview.views import load_views  # noqa: E402
 
 

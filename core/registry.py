@@ -206,11 +206,15 @@ def steps(kind=None):
 
 def step(name):
     """The step called ``name``; an unknown name lists the known ones."""
+    return _lookup(_STEPS, name, "step")
+
+
+def _lookup(table, name, what):
     _ensure_loaded()
-    if not isinstance(name, str) or name not in _STEPS:
-        raise RegistryError(f"unknown step {name!r}; known steps: "
-                            f"{', '.join(_STEPS) or 'none'}")
-    return _STEPS[name]
+    if not isinstance(name, str) or name not in table:
+        raise RegistryError(f"unknown {what} {name!r}; known {what}s: "
+                            f"{', '.join(sorted(table)) or 'none'}")
+    return table[name]
 
 
 def register_rig(kind, summary, params=()):
@@ -366,11 +370,7 @@ def methods(family=None, rig=None):
 
 def get(name):
     """The method called ``name``; an unknown name lists the known ones."""
-    _ensure_loaded()
-    if not isinstance(name, str) or name not in _METHODS:
-        raise RegistryError(f"unknown method {name!r}; known methods: "
-                            f"{', '.join(sorted(_METHODS)) or 'none'}")
-    return _METHODS[name]
+    return _lookup(_METHODS, name, "method")
 
 
 def rigs():

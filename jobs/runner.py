@@ -33,11 +33,8 @@ def reconstruct_capture(cap, m, values, out, options=None, overwrite=False, prog
 
     Parameters
     ----------
-    cap : Capture
-    m : registry.Method
-        The method (it must fit ``cap.rig``).
-    values : dict
-        Its resolved parameters (``m.resolve``).
+    cap, m, values
+        As for :func:`run_and_save`: the capture, the method and its resolved parameters.
     out : str or None
         The output folder, written as a temporary folder renamed when complete (an existing
         one is replaced only with ``overwrite``); None keeps everything in memory.

@@ -4,7 +4,7 @@ The camera looks at the target's bounding-box centre from the front (-Y) and
 :data:`ELEVATION_DEG` above, perspective or orthographic (``orthographic``), at the smallest
 distance at which the object's vertices (and the reference spheres), scaled by ``margin``
 about the centre, fit the image. The lights lie on rings between ``elevation_min_deg`` and
-``elevation_max_deg`` above the plane facing the camera (:func:`core.photometric.synthetic.
+``elevation_max_deg`` above the plane facing the camera (:func:`core.photometric.lights.
 dome_directions`, axis = toward the camera): suns of angle 0 (strength ``light_strength``
 W/m^2), or radius-0 point lights at ``light_distance`` whose power gives that irradiance at
 the centre (``P = E 4 pi r^2``).
@@ -39,7 +39,7 @@ from . import (DERIVED_PROP, INDEX_PROP, NAME_PROP, SENSOR_MM, look_matrix, new_
                new_light, rig_cameras, rig_lights, rig_target, target_bounds, target_points)
 from ...core.errors import InputError
 from ..materials import apply_material_override, node_material
-from ...core.photometric.synthetic import dome_directions
+from ...core.photometric.lights import dome_directions
 from ..convert import fov_half_angles
 
 #: Height of the viewpoint above the target centre, as an angle (degrees).

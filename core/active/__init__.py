@@ -8,8 +8,8 @@ Importing this package registers ``gray_code`` and ``phase_shift`` (rig ``struct
 Modules: :mod:`.patterns` (Gray code, phase shift, random patterns and their decoding),
 :mod:`.geometry` (planes, ray-plane triangulation, projector planes, grid normals),
 :mod:`.structured_light`, :mod:`.laser`, :mod:`.shadow`, :mod:`.tof`, :mod:`.spacetime`,
-:mod:`.common` (capture access, point-cloud results), :mod:`.synthetic` (numpy renderings of
-analytic scenes for the tests).
+:mod:`.common` (capture access, point-cloud results). Numpy renderings of analytic scenes for
+the tests: ``tests/scenes/active.py``.
 """
 
 from ..registry import Method, register

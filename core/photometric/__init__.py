@@ -9,7 +9,7 @@ Modules: :mod:`.lights` (lights as arrays, the image stack), :mod:`.lambertian`
 (chrome and diffuse spheres), :mod:`.integrate` (Frankot-Chellappa, Poisson),
 :mod:`.example_based` (Hertzmann-Seitz), :mod:`.helmholtz` (Zickler-Belhumeur-Kriegman),
 :mod:`.normal_maps` (world / tangent-space normal-map images, baking onto a mesh's UVs),
-:mod:`.synthetic` (numpy renderings for tests), :mod:`.methods` (capture adapters).
+:mod:`.methods` (capture adapters). Numpy renderings for the tests: ``tests/scenes/photometric.py``.
 """
 
 from ..registry import Method, Param, register

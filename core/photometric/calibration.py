@@ -239,7 +239,6 @@ def sphere_mask(capture, sphere, camera):
     if "center" not in sphere or "radius" not in sphere:
         raise CaptureError(f"sphere {sphere.get('kind')!r} in rig_params.spheres has neither a "
                            "mask nor center and radius")
-    from .synthetic import sphere_gbuffer
     depth = sphere_gbuffer(camera, sphere["center"], float(sphere["radius"]))[0]
     return np.isfinite(depth)
 
@@ -303,3 +302,33 @@ def calibrate_lights(capture, camera=None, fraction=0.5):
     lights = LightArrays.suns(dirs, strengths)
     lights.names = list(rig_lights.names)
     return lights, {"highlights": hl, "strengths_calibrated": calibrated, "sphere": sph}
+
+
+def sphere_gbuffer(camera, center, radius):
+    """Trace a sphere through every pixel centre of ``camera`` (the reference spheres of a
+    light dome; the synthetic test scenes).
+
+    Returns
+    -------
+    depth : (H, W) float64
+        Camera-z depth (metres), inf where the ray misses.
+    points, normals : (H, W, 3) float64
+        World hit points and outward unit normals (NaN where missed).
+    """
+    o, d = camera.pixel_rays()
+    c = np.asarray(center, np.float64)
+    oc = o - c
+    a = np.einsum("ij,ij->i", d, d)
+    b = 2 * np.einsum("ij,ij->i", d, oc)
+    cc = np.einsum("ij,ij->i", oc, oc) - radius * radius
+    disc = b * b - 4 * a * cc
+    hit = disc >= 0
+    t = np.full(len(o), np.inf)
+    t[hit] = (-b[hit] - np.sqrt(disc[hit])) / (2 * a[hit])
+    hit &= t > 0
+    t[~hit] = np.inf
+    p = o + d * np.where(hit, t, np.nan)[:, None]
+    n = (p - c) / radius
+    shp = (camera.height, camera.width)
+    return t.reshape(shp), p.reshape(shp + (3,)), n.reshape(shp + (3,))
+

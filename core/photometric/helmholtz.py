@@ -310,7 +310,7 @@ def helmholtz_stereo(cameras, images, pairs, mask, depth_range, n_depths=128, re
 
 def pair_layout(n_cameras):
     """The reciprocal pairs of a Helmholtz rig of ``n_cameras`` (the ``helmholtz`` rig and
-    :func:`core.photometric.synthetic.helmholtz_scene`): cameras ``(2p, 2p + 1)``, and every
+    :func:`tests.scenes.photometric.helmholtz_scene`): cameras ``(2p, 2p + 1)``, and every
     camera with the reference (index 0), so that at least 3 pairs pass through it.
 
     Returns

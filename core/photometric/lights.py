@@ -235,3 +235,26 @@ def dome_stack(capture, camera=None, gray=True):
         raise InputError("the light-dome images contain NaN or inf pixels; re-render or "
                          "clean the images")
     return stack, all_lights.subset(idx), frames
+
+
+def dome_directions(n=12, elevation_min=20.0, elevation_max=70.0, axis=(0, 0, 1)):
+    """(n, 3) unit directions on a hemisphere around ``axis`` (the light dome's lights): rings of elevations between
+    the bounds (degrees above the plane perpendicular to ``axis``), azimuths staggered."""
+    axis = np.asarray(axis, np.float64)
+    axis /= np.linalg.norm(axis)
+    tmp = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(axis, tmp)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    rings = max(1, min(3, n // 4))
+    elev = np.linspace(elevation_min, elevation_max, rings)
+    counts = np.full(rings, n // rings)
+    counts[: n - counts.sum()] += 1
+    out = []
+    for r, (el, c) in enumerate(zip(elev, counts)):
+        az = (np.arange(c) + 0.5 * r) * 2 * np.pi / c
+        el = np.radians(el)
+        for a in az:
+            out.append(np.cos(el) * (np.cos(a) * e1 + np.sin(a) * e2) + np.sin(el) * axis)
+    return np.array(out)
+

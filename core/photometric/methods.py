@@ -182,7 +182,7 @@ def reference_normals(capture, cam):
     s = ref[0]
     m = sphere_mask(capture, s, cam)
     if "center" in s and "radius" in s:
-        from .synthetic import sphere_gbuffer
+        from .calibration import sphere_gbuffer
         _, _, n = sphere_gbuffer(cam, s["center"], float(s["radius"]))
         m &= np.all(np.isfinite(n), axis=-1)
         return np.where(m[..., None], n, 0.0), m

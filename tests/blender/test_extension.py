@@ -114,10 +114,6 @@ _NOT_YET_IMPORTED = {
     "core.io.exif": "the EXIF reader of the photo import, being wired into core.io.exchange",
     "core.stereo.evaluate": "Middlebury scores (bad pixel rate), read by the tests; to be the one "
                             "error image of the command line, the report and the tests",
-    # the synthetic test scenes move out of the shipped core (issue 19, next step)
-    "core.active.synthetic": "test scenes", "core.multiview.array_synthetic": "test scenes",
-    "core.multiview.synthetic": "test scenes", "core.sfm.synthetic": "test scenes",
-    "core.surface.synthetic": "test scenes",
 }
 
 

@@ -196,7 +196,7 @@ def test_helmholtz_stereo_on_the_glossy_sphere(helmholtz_capture):
 @pytest.fixture(scope="module")
 def sphere_normal_map():
     """A NormalMap of a perspective view of a sphere (true normals, depth, albedo 0.7)."""
-    from scanlab.core.photometric import synthetic as S
+    from ..scenes import photometric as S
     from scanlab.core.results import NormalMap
     cap = S.lambertian_sphere(48, 3, model="perspective")
     cam = cap.camera()
@@ -301,7 +301,7 @@ def test_bake_onto_the_objects_own_uvs_renders_like_the_result(tmp_path):
     import bpy
     from scanlab.addon import importers, scene
     from scanlab.core.camera import Camera, intrinsics, look_at
-    from scanlab.core.photometric.synthetic import sphere_gbuffer
+    from ..scenes.photometric import sphere_gbuffer
     from scanlab.core.results import NormalMap
     sc = scene.reset_scene()
     bm = bmesh.new()

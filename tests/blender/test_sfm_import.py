@@ -11,7 +11,7 @@ from scanlab.addon import importers
 from scanlab.addon.convert import camera_from_blender
 from scanlab.core import registry
 from scanlab.core.sfm.geometry import rotation_angle_deg
-from scanlab.core.sfm.synthetic import render_orbit_capture
+from ..scenes.sfm import render_orbit_capture
 
 
 @pytest.fixture(scope="module")

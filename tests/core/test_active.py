@@ -9,7 +9,7 @@ import pytest
 
 from scanlab.core import registry
 from scanlab.core.active import patterns as pat
-from scanlab.core.active import synthetic as syn
+from ..scenes import active as syn
 from scanlab.core.active.geometry import column_planes, fit_plane, ray_plane
 from scanlab.core.active.laser import stripe_centres
 from scanlab.core.active.shadow import shadow_times
@@ -278,7 +278,7 @@ def test_tof_noise_free_ranges_are_the_rays_to_the_sphere(tof_scene):
     inner = _interior(r.valid())
     assert inner.sum() > 0.8 * cap.gt("camera", "mask").sum()
     # the synthetic capture's true depth of a pixel is its sub-pixel sample at (-1/4, +1/4)
-    # of a pixel (2 x 2 samples, core/active/synthetic.py): the model casts the same ray
+    # of a pixel (2 x 2 samples, tests/scenes/active.py): the model casts the same ray
     truth = _sphere_range(scene, cam, (-0.25, 0.25))
     err = np.abs(r.extras["range"] - truth)[inner]
     # measured: 90 % within 0.11 mm, max 0.15 mm (the ray's length per unit depth is taken
@@ -381,7 +381,7 @@ def test_spacetime_beats_ssd_on_grey():
 
 # --- merging sweeps ---------------------------------------------------------------------------
 def _partial_scans(n=20000, views=4, noise=0.0005, seed=0):
-    from scanlab.core.surface.synthetic import bumpy_object, scan_of
+    from ..scenes.surface import bumpy_object, scan_of
     pts, nrm = bumpy_object(n, scale=0.5)
     rng = np.random.default_rng(seed)
     scans, eyes = [], []

@@ -104,7 +104,7 @@ def test_evaluate_counts_missing_estimates_as_bad(tmp_path):
 
 def test_align_and_mesh_commands(tmp_path):
     from scanlab.core.io.ply import read_ply, write_ply
-    from scanlab.core.surface.synthetic import bumpy_object, sphere_points
+    from ..scenes.surface import bumpy_object, sphere_points
     pts, nrm = bumpy_object(20000)[:2]  # not symmetric, so the pose is defined
     a = np.radians(5.0)
     R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])

@@ -224,7 +224,7 @@ def test_visual_hull_prediction_against_the_visual_hull(rings, measured):
     silhouette shows). The predicted share is the completeness it reaches, within 3 points
     (measured 93.6 % against 93.0 % predicted on two rings, 86.9 % against 85.4 % on one)."""
     from scanlab.core.metrics import accuracy_completeness
-    from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture
+    from ..scenes.multiview import SpherePit, synthetic_capture
     scene = SpherePit(pit_radius=0.5)
     cap = synthetic_capture(scene, rings=rings)
     surf = cap.surface_points()

@@ -21,8 +21,14 @@ from scanlab.core.results import CameraSet, DepthMap, Mesh, NormalMap, PointClou
 from .test_stereo_synth import capture as stereo_capture
 
 
+def _scene(name):
+    """A module of tests/scenes (imported when a factory runs)."""
+    import importlib
+    return importlib.import_module(f"..scenes.{name}", __package__)
+
+
 def _active(name, **kw):
-    from scanlab.core.active import synthetic as syn
+    from ..scenes import active as syn
     cam = syn.default_camera(width=64, height=48, focal=88.0)
     return getattr(syn, name)(camera=cam, **kw)
 
@@ -30,33 +36,30 @@ def _active(name, **kw):
 #: rig kind -> small in-memory capture of that rig.
 FACTORIES = {
     "stereo": lambda: stereo_capture(width=64, height=48, focal=80.0),
-    "ring": lambda: __import__("scanlab.core.multiview.synthetic", fromlist=["x"])
+    "ring": lambda: _scene("multiview")
     .synthetic_capture(rings=((8, 30.0),), width=48, height=36, surface_samples=2000),
-    "turntable": lambda: __import__("scanlab.core.multiview.synthetic", fromlist=["x"])
+    "turntable": lambda: _scene("multiview")
     .synthetic_capture(rings=((8, 30.0),), width=48, height=36, surface_samples=2000,
                        rig="turntable"),
-    "light_dome": lambda: __import__("scanlab.core.photometric.synthetic", fromlist=["x"])
+    "light_dome": lambda: _scene("photometric")
     .lambertian_sphere(size=32, n_lights=6),
-    "helmholtz": lambda: __import__("scanlab.core.photometric.synthetic", fromlist=["x"])
+    "helmholtz": lambda: _scene("photometric")
     .helmholtz_scene(size=32),
     # 16 frames 22.5 deg apart: enough tracks that the solvers run (8 frames gave one track)
-    "orbit": lambda: __import__("scanlab.core.sfm.synthetic", fromlist=["x"])
+    "orbit": lambda: _scene("sfm")
     .render_orbit_capture(frames=16, width=128, height=96, focal_px=200.0, seed=3),
     "structured_light": lambda: _active("structured_light_capture"),
     "laser_sheet": lambda: _active("laser_capture", steps=8),
     "shadow": lambda: _active("shadow_capture", steps=12),
     "tof": lambda: _active("tof_capture"),
-    "spacetime": lambda: __import__("scanlab.core.active.synthetic", fromlist=["x"])
+    "spacetime": lambda: _scene("active")
     .spacetime_capture(patterns=4),
-    "stereo_array": lambda: __import__("scanlab.core.multiview.array_synthetic",
-                                       fromlist=["x"])
+    "stereo_array": lambda: _scene("stereo_array")
     .array_capture(n=3, width=64, height=48, surface_samples=2000),
     # the light dome with its reference spheres in view: chrome (light calibration) and one
     # of the object's material (example-based), which the plain dome capture lacks
-    "light_dome+chrome": lambda: __import__("scanlab.core.photometric.synthetic",
-                                            fromlist=["x"]).chrome_scene(size=48, n_lights=6),
-    "light_dome+reference": lambda: __import__("scanlab.core.photometric.synthetic",
-                                               fromlist=["x"])
+    "light_dome+chrome": lambda: _scene("photometric").chrome_scene(size=48, n_lights=6),
+    "light_dome+reference": lambda: _scene("photometric")
     .bumpy_plane(size=32, n_lights=6, reference_sphere=True),
 }
 

@@ -12,7 +12,7 @@ import pytest
 from scanlab.core import registry
 from scanlab.core.errors import CaptureError, InputError, MemoryLimitError
 from scanlab.core.metrics import accuracy_completeness
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture
+from ..scenes.multiview import SpherePit, synthetic_capture
 
 RINGS = ((12, 40.0), (12, -25.0))
 

@@ -2,7 +2,7 @@
 
 Scenes: a ball in front of a wall painted with stripes of a 5.8 px period plus a weak aperiodic
 texture, seen by a 5-camera stereo array (160x120, baseline 0.12 m at 3 m, image noise 0.03);
-the textured sphere with a pit (core/multiview/synthetic.py) seen by a ring of 12 cameras at
+the textured sphere with a pit (tests/scenes/multiview.py) seen by a ring of 12 cameras at
 128x96. Tolerances are stated with each check, above the figures measured when written.
 """
 
@@ -12,10 +12,10 @@ import pytest
 from scanlab.core import registry
 from scanlab.core.errors import CancelledError, InputError, MemoryLimitError
 from scanlab.core.metrics import accuracy_completeness
-from scanlab.core.multiview.array_synthetic import array_capture
+from ..scenes.stereo_array import array_capture
 from scanlab.core.multiview.fusion import depth_normals, fuse_depth_maps
 from scanlab.core.multiview.multibaseline import baseline_curves, check_parallel
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture
+from ..scenes.multiview import SpherePit, synthetic_capture
 from scanlab.core.results import DepthMap
 
 

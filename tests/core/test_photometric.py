@@ -1,4 +1,4 @@
-"""Photometric methods on numpy-rendered scenes (core/photometric/synthetic.py), no Blender.
+"""Photometric methods on numpy-rendered scenes (tests/scenes/photometric.py), no Blender.
 
 Tolerances are stated where they are asserted; the figures come from the issue (7).
 """
@@ -10,7 +10,7 @@ from scanlab.core import registry
 from scanlab.core.capture import Capture, CaptureWriter
 from scanlab.core.errors import CaptureError, InputError, ScanLabError
 from scanlab.core.metrics import worst_view_cosine
-from scanlab.core.photometric import synthetic as S
+from ..scenes import photometric as S
 from scanlab.core.photometric.calibration import calibrate_lights
 from scanlab.core.photometric.helmholtz import helmholtz_stereo, reciprocal_pairs
 from scanlab.core.photometric.integrate import (align_depth, frankot_chellappa,

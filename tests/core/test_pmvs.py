@@ -19,7 +19,7 @@ from scanlab.core.errors import CancelledError, InputError
 from scanlab.core.io.ply import read_ply
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.multiview import pmvs as pmvs_module
-from scanlab.core.multiview.synthetic import SpherePit, synthetic_capture
+from ..scenes.multiview import SpherePit, synthetic_capture
 from scanlab.core.multiview.views import load_views
 
 RINGS = ((12, 40.0), (12, -25.0))

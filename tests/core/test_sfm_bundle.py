@@ -7,7 +7,7 @@ from scanlab.core.errors import InputError
 from scanlab.core.sfm.bundle import bundle_adjust
 from scanlab.core.sfm.geometry import (pose_errors, rodrigues, similarity_to_truth, umeyama)
 from scanlab.core.sfm.incremental import incremental_reconstruction
-from scanlab.core.sfm.synthetic import observations, orbit_scene
+from ..scenes.sfm import observations, orbit_scene
 
 
 @pytest.fixture(scope="module")

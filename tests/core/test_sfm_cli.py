@@ -11,7 +11,7 @@ from scanlab.core.io.exchange import read_colmap_cameras
 from scanlab.core.io.images import write_png
 from scanlab.core.sfm.colmap import read_colmap_points
 from scanlab.core.sfm.geometry import pose_errors, similarity_to_truth
-from scanlab.core.sfm.synthetic import render_orbit_capture
+from ..scenes.sfm import render_orbit_capture
 
 FOCAL_PX = 300.0
 

@@ -9,7 +9,7 @@ from scanlab.core.sfm.factorization import (affine_factorization, affine_to_metr
                                             necker_reverse, projective_to_metric,
                                             sturm_triggs, tomasi_kanade)
 from scanlab.core.sfm.geometry import pose_errors, similarity_to_truth
-from scanlab.core.sfm.synthetic import orbit_scene
+from ..scenes.sfm import orbit_scene
 
 
 def _best_twin(sc, Rs, s, a, S):

@@ -5,7 +5,7 @@ import pytest
 
 from scanlab.core import registry
 from scanlab.core.sfm.matching import connected_components, frame_pairs, link_tracks, verify_pair
-from scanlab.core.sfm.synthetic import orbit_scene, render_orbit_capture
+from ..scenes.sfm import orbit_scene, render_orbit_capture
 from scanlab.core.sfm.tracking import track_features
 
 

@@ -9,7 +9,7 @@ from scanlab.core import registry
 from scanlab.core.errors import InputError
 from scanlab.core.io.exchange import read_colmap_cameras
 from scanlab.core.sfm.colmap import read_colmap_points
-from scanlab.core.sfm.synthetic import render_orbit_capture
+from ..scenes.sfm import render_orbit_capture
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_factorization_model_loses_its_gross_outliers():
     """Observations 50-600 px off (a track that slid onto other texture) leave the model, the
     points they spoiled are re-triangulated from their other views, and the count is given."""
     from scanlab.core.sfm.methods import _reject_outliers
-    from scanlab.core.sfm.synthetic import observations, orbit_scene
+    from ..scenes.sfm import observations, orbit_scene
     sc = orbit_scene(frames=12, points=400, noise_px=0.3, seed=2)
     ci, pi, ob = observations(sc.uv)
     rng = np.random.default_rng(0)

@@ -10,7 +10,7 @@ from scanlab.core.io.ply import read_ply, write_ply
 from scanlab.core.results import DepthMap, Mesh, PointCloud
 from scanlab.core.surface import align_files, boundary_loops, clean_mesh, fuse, mesh_file
 from scanlab.core.surface._common import rigid, rodrigues, rotation_angle_deg, transform_points
-from scanlab.core.surface.synthetic import bumpy_object, scan_of, sphere_depth, sphere_points
+from ..scenes.surface import bumpy_object, scan_of, sphere_depth, sphere_points
 
 
 def _ball(r, c, n=24):

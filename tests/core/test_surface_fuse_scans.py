@@ -12,7 +12,7 @@ from scanlab.core.errors import InputError
 from scanlab.core.io.ply import read_ply
 from scanlab.core.results import DepthMap, PointCloud
 from scanlab.core.surface import colour_views, fuse_scans, write_textured
-from scanlab.core.surface.synthetic import render_textured_sphere, sphere_points
+from ..scenes.surface import render_textured_sphere, sphere_points
 
 R = 0.5
 DIAG = 2 * R * np.sqrt(3)

@@ -6,7 +6,7 @@ import pytest
 from scanlab.core.errors import InputError
 from scanlab.core.surface import align_pairs_global, estimate_normals, icp
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
-from scanlab.core.surface.synthetic import bumpy_object, scan_of, sphere_points
+from ..scenes.surface import bumpy_object, scan_of, sphere_points
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from scanlab.core.io.ply import read_ply, write_ply
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
 from scanlab.core.surface.merge import fuse_posed, merge_files, merge_scans, resolve_params
-from scanlab.core.surface.synthetic import bumpy_object, partial_scans
+from ..scenes.surface import bumpy_object, partial_scans
 
 
 def _unknown_poses(scans, diag, deg=30.0, frac=0.2, seed=0):

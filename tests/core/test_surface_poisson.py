@@ -6,7 +6,7 @@ import pytest
 from scanlab.core.errors import InputError
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.surface import boundary_loops, poisson_reconstruct, signed_volume
-from scanlab.core.surface.synthetic import sphere_points, torus_points
+from ..scenes.surface import sphere_points, torus_points
 
 NOISE = 5e-4        # point noise, fraction of the diagonal
 NORMAL_NOISE = 5.0  # degrees

@@ -8,7 +8,7 @@ from scanlab.core.io.ply import read_ply, write_ply
 from scanlab.core.surface import align_files, icp
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
 from scanlab.core.surface.register import align_pair, fpfh, prepare, voxel_downsample
-from scanlab.core.surface.synthetic import bumpy_object, knot_points, visible_scan
+from ..scenes.surface import bumpy_object, knot_points, visible_scan
 
 
 def _misalignment(diag, deg, frac, seed):

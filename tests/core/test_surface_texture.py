@@ -8,7 +8,7 @@ from scanlab.core.camera import Camera, intrinsics, look_at
 from scanlab.core.errors import InputError
 from scanlab.core.results import Mesh
 from scanlab.core.surface import bake_texture, render_textured, uv_atlas
-from scanlab.core.surface.synthetic import render_textured_sphere
+from ..scenes.surface import render_textured_sphere
 
 R = 0.5
 

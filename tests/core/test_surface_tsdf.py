@@ -7,7 +7,7 @@ from scanlab.core.camera import Camera, intrinsics, look_at
 from scanlab.core.errors import InputError, MemoryLimitError
 from scanlab.core.results import DepthMap
 from scanlab.core.surface import clean_mesh, fuse, tsdf_from_points, tsdf_fuse
-from scanlab.core.surface.synthetic import box_depth, render_textured_sphere, sphere_points, sphere_texture
+from ..scenes.surface import box_depth, render_textured_sphere, sphere_points, sphere_texture
 
 R = 0.5
 DIAG = 2 * R * np.sqrt(3)

@@ -6,7 +6,7 @@ Used by the tests, the benchmark and the demo; every function is deterministic f
 
 import numpy as np
 
-from ..errors import InputError
+from scanlab.core.errors import InputError
 
 
 def fibonacci_directions(n):

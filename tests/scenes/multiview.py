@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..capture import Capture
-from .layout import cameras_looking_at, ring_eyes
+from scanlab.core.capture import Capture
+from scanlab.core.multiview.layout import cameras_looking_at, ring_eyes
 
 
 @dataclass
@@ -236,4 +236,4 @@ def synthetic_capture(scene=None, rings=((24, 30.0),), width=160, height=120, di
     return Capture(rig, cams, frames, ground_truth=gt, object=obj,
                    rig_params={"views": int(rings[0][0]), "elevation_deg": float(rings[0][1]),
                                "distance": float(distance)},
-                   meta={"source": "scanlab.core.multiview.synthetic"}, arrays=arrays)
+                   meta={"source": "tests.scenes.multiview"}, arrays=arrays)

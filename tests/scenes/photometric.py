@@ -21,40 +21,13 @@ and mask of the reference camera.
 import numba
 import numpy as np
 
-from ..camera import Camera, intrinsics, look_at
-from ..capture import Capture
-from .helmholtz import pair_layout
-from .lights import LightArrays, POINT
+from scanlab.core.camera import Camera, intrinsics, look_at
+from scanlab.core.capture import Capture
+from scanlab.core.photometric.helmholtz import pair_layout
+from scanlab.core.photometric.calibration import sphere_gbuffer  # noqa: F401 - a scene's piece too
+from scanlab.core.photometric.lights import POINT, LightArrays, dome_directions  # noqa: F401
 
 # --- geometry ---------------------------------------------------------------------------
-
-
-def sphere_gbuffer(camera, center, radius):
-    """Trace a sphere through every pixel centre of ``camera``.
-
-    Returns
-    -------
-    depth : (H, W) float64
-        Camera-z depth (metres), inf where the ray misses.
-    points, normals : (H, W, 3) float64
-        World hit points and outward unit normals (NaN where missed).
-    """
-    o, d = camera.pixel_rays()
-    c = np.asarray(center, np.float64)
-    oc = o - c
-    a = np.einsum("ij,ij->i", d, d)
-    b = 2 * np.einsum("ij,ij->i", d, oc)
-    cc = np.einsum("ij,ij->i", oc, oc) - radius * radius
-    disc = b * b - 4 * a * cc
-    hit = disc >= 0
-    t = np.full(len(o), np.inf)
-    t[hit] = (-b[hit] - np.sqrt(disc[hit])) / (2 * a[hit])
-    hit &= t > 0
-    t[~hit] = np.inf
-    p = o + d * np.where(hit, t, np.nan)[:, None]
-    n = (p - c) / radius
-    shp = (camera.height, camera.width)
-    return t.reshape(shp), p.reshape(shp + (3,)), n.reshape(shp + (3,))
 
 
 def bumps_height(x, y, bumps):
@@ -239,28 +212,6 @@ def shade(points, normals, mask, view, lights, albedo=0.8, brdf="lambert", ks=0.
     return out
 
 
-def dome_directions(n=12, elevation_min=20.0, elevation_max=70.0, axis=(0, 0, 1)):
-    """(n, 3) unit directions on a hemisphere around ``axis``: rings of elevations between
-    the bounds (degrees above the plane perpendicular to ``axis``), azimuths staggered."""
-    axis = np.asarray(axis, np.float64)
-    axis /= np.linalg.norm(axis)
-    tmp = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = np.cross(axis, tmp)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
-    rings = max(1, min(3, n // 4))
-    elev = np.linspace(elevation_min, elevation_max, rings)
-    counts = np.full(rings, n // rings)
-    counts[: n - counts.sum()] += 1
-    out = []
-    for r, (el, c) in enumerate(zip(elev, counts)):
-        az = (np.arange(c) + 0.5 * r) * 2 * np.pi / c
-        el = np.radians(el)
-        for a in az:
-            out.append(np.cos(el) * (np.cos(a) * e1 + np.sin(a) * e2) + np.sin(el) * axis)
-    return np.array(out)
-
-
 def top_down_camera(size, half_width, name="cam", height=5.0, model="orthographic",
                     focal_px=None):
     """A camera above the origin looking down world -Z (image up = world +Y)."""
@@ -310,7 +261,7 @@ def _capture(rig, cam, images, lights, depth, normals, mask, spheres=(), extra_m
     if bounds is not None:
         obj["bounds_min"] = [float(v) for v in bounds[0]]
         obj["bounds_max"] = [float(v) for v in bounds[1]]
-    meta = {"source": "core.photometric.synthetic"}
+    meta = {"source": "tests.scenes.photometric"}
     if truth_lights is not None:
         meta["true_lights"] = truth_lights.to_dicts()
     return Capture(rig, [cam], frames, lights=lights.to_dicts(), ground_truth={cam.name: gt},
@@ -493,7 +444,7 @@ def helmholtz_scene(size=96, n_pairs=3, radius=1.0, distance=6.0, spread_deg=18.
                    object={"name": "bumpy_sphere", "bounds_min": [-rb] * 3,
                            "bounds_max": [rb] * 3},
                    rig_params={"pairs": [[names[a], names[b]] for a, b in pairs]},
-                   meta={"source": "core.photometric.synthetic"}, arrays=arrays)
+                   meta={"source": "tests.scenes.photometric"}, arrays=arrays)
 
 
 def _bumpy_radius(d, amp):

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import Camera, intrinsics, look_at
-from ..capture import Capture
-from .geometry import plane_from_point_normal
-from .patterns import pattern_image, random_sequence, structured_light_sequence
+from scanlab.core.camera import Camera, intrinsics, look_at
+from scanlab.core.capture import Capture
+from scanlab.core.active.geometry import plane_from_point_normal
+from scanlab.core.active.patterns import pattern_image, random_sequence, structured_light_sequence
 
 C_LIGHT = 299_792_458.0
 

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import intrinsics, look_at
-from ..errors import InputError
+from scanlab.core.camera import intrinsics, look_at
+from scanlab.core.errors import InputError
 
 
 @dataclass
@@ -206,8 +206,8 @@ def render_orbit_capture(frames=60, width=320, height=240, focal_px=520.0, dista
     -------
     core.capture.Capture
     """
-    from ..camera import Camera
-    from ..capture import Capture
+    from scanlab.core.camera import Camera
+    from scanlab.core.capture import Capture
     rng = np.random.default_rng(seed)
     lattice = rng.random((64, 64, 64))
     cell = radius / 6.0
@@ -244,4 +244,4 @@ def render_orbit_capture(frames=60, width=320, height=240, focal_px=520.0, dista
                    rig_params={"frames": frames, "path": path, "orthographic": orthographic,
                                "known_intrinsics": known_intrinsics,
                                "elevation_deg": elevation_deg},
-                   meta={"source": "core.sfm.synthetic.render_orbit_capture"})
+                   meta={"source": "tests.scenes.sfm.render_orbit_capture"})

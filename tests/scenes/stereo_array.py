@@ -3,17 +3,17 @@
 The scene of the multi-baseline tests is a ball in front of a back wall, both painted with a
 repetitive texture (stripes along world x whose period is a few pixels, plus a weak aperiodic
 texture), the case where a single baseline's SSD has several minima and the sum over baselines
-(SSSD) has one (Okutomi and Kanade, 1993). Rendering reuses :func:`.synthetic.render`.
+(SSSD) has one (Okutomi and Kanade, 1993). Rendering reuses :func:`.multiview.render`.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera, intrinsics
-from ..capture import Capture
-from ..errors import InputError
-from .synthetic import SpherePit, _sphere, render, store_view
+from scanlab.core.camera import Camera, intrinsics
+from scanlab.core.capture import Capture
+from scanlab.core.errors import InputError
+from .multiview import SpherePit, _sphere, render, store_view
 
 #: World-to-camera rotation of a camera looking along world +Y with +Z up (OpenCV axes).
 FORWARD_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -145,7 +145,7 @@ def array_capture(scene=None, n=5, baseline=0.12, distance=3.0, width=160, heigh
     return Capture(rig, cams, frames, ground_truth=gt, object=obj,
                    rig_params={"cameras": int(n), "baseline": float(baseline),
                                "distance": float(distance)},
-                   meta={"source": "scanlab.core.multiview.array_synthetic"}, arrays=arrays)
+                   meta={"source": "tests.scenes.stereo_array"}, arrays=arrays)
 
 
 def pixel_period(scene, camera, depth):
