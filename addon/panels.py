@@ -200,6 +200,7 @@ class SCANLAB_PT_results(_Panel, bpy.types.Panel):
         s = context.scene.scanlab
         layout.template_list("SCANLAB_UL_results", "", s, "results", s, "results_index", rows=3)
         layout.operator("scanlab.import_result", icon="IMPORT")
+        layout.operator("scanlab.align_merge", icon="AUTOMERGE_ON")
         if 0 <= s.results_index < len(s.results):
             item = s.results[s.results_index]
             obj = bpy.data.objects.get(item.object_name)

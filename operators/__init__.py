@@ -2,13 +2,14 @@
 
 import bpy
 
-from . import capture, common, reconstruct, results, rig
+from . import capture, common, merge, reconstruct, results, rig
 
 _classes = []
 
 
 def register():
-    _classes[:] = [*rig.CLASSES, *capture.CLASSES, reconstruct.make_operator(), *results.CLASSES]
+    _classes[:] = [*rig.CLASSES, *capture.CLASSES, reconstruct.make_operator(), *results.CLASSES,
+                  *merge.CLASSES]
     for cls in _classes:
         bpy.utils.register_class(cls)
 
