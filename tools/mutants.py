@@ -1,9 +1,10 @@
 """``make mutants``: run each deliberate breakage of the core (tests/mutants/mutants.py) against
 its family's tests and show which tests caught it.
 
-    python tools/mutants.py [NAME ...] [--control] [--list]
+    python tools/mutants.py [NAME ...] [--all] [--control] [--list]
 
-A mutant is caught when its tests fail (pytest stops at the first failure, ``-x``); one that
+A mutant is caught when its tests fail (pytest stops at the first failure, ``-x``, unless
+``--all`` asks for every test that catches it); one that
 passes them is a hole in the tests and makes the exit status 1. ``--control`` first runs each
 selection without the mutant (it must pass, or the catch means nothing). Not part of
 ``make test``: each mutant reruns part of a family's tests.
@@ -23,12 +24,13 @@ sys.path.insert(0, str(ROOT))
 from tests.mutants.mutants import MUTANTS  # noqa: E402
 
 
-def _pytest(tests, mutant=None):
+def _pytest(tests, mutant=None, first=True):
     env = dict(os.environ)
     env.pop("SCANLAB_MUTANT", None)
     if mutant is not None:
         env["SCANLAB_MUTANT"] = mutant
-    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-rf", "--no-header", "-p",
+    cmd = [sys.executable, "-m", "pytest", "-q", *(["-x"] if first else []), "-rf",
+           "--no-header", "-p",
            "no:cacheprovider", "-p", "tests.mutants.plugin", *tests]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
@@ -39,6 +41,9 @@ def _pytest(tests, mutant=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("names", nargs="*", help="mutants to run (default: all)")
+    ap.add_argument("--all", action="store_true",
+                    help="run every selected test under each mutant, not only to the first "
+                    "failure")
     ap.add_argument("--control", action="store_true",
                     help="run each selection unmutated first (it must pass)")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
@@ -60,7 +65,7 @@ def main(argv=None):
                 print(f"{m.name}: its tests fail without the mutant ({', '.join(failed)}):\n"
                       f"{out[-2000:]}")
                 return 2
-        code, failed, dt, out = _pytest(m.tests, m.name)
+        code, failed, dt, out = _pytest(m.tests, m.name, first=not args.all)
         if code == 1 and failed:
             verdict = "caught"
         elif code == 0:
@@ -70,7 +75,8 @@ def main(argv=None):
             print(out[-3000:])
         rows.append((m.name, m.what, " ".join(m.tests), verdict, ", ".join(failed), dt))
         print(f"{m.name}: {verdict} {', '.join(failed)} ({dt:.0f} s)", flush=True)
-    print("\n| mutant | breakage | tests run | verdict | first test that caught it |")
+    head = "tests that caught it" if args.all else "first test that caught it"
+    print(f"\n| mutant | breakage | tests run | verdict | {head} |")
     print("|---|---|---|---|---|")
     for name, what, tests, verdict, failed, _ in rows:
         print(f"| `{name}` | {what} | `{tests}` | {verdict} | `{failed}` |" if failed else
