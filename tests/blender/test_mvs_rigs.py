@@ -84,5 +84,13 @@ def test_plane_sweep_fuses_a_cycles_ring(tmp_path_factory):
     assert res.kind == "points" and len(res) > 1000
     assert np.allclose(np.linalg.norm(res.normals, axis=1), 1.0, atol=1e-6)
     surf = api.evaluate_result(res, cap)["surface"]
-    # 12 views of 96x72: 90 % of the fused points within 1.5 % of the diagonal (measured 0.6 %)
-    assert surf["accuracy_rel"] < 0.015, surf
+    vh = registry.get("visual_hull")
+    hull = vh.run(cap, vh.resolve({"colors": False}))
+    base = api.evaluate_result(hull, cap)["surface"]
+    # 12 views of 96x72, 4 samples; the baseline is the visual hull of the same views (the
+    # default 128^3). Measured: plane sweep 0.53 % / 0.521 (accuracy in % of the diagonal /
+    # completeness at 1 %), visual hull 0.86 % / 0.928. On this convex sphere the hull is
+    # complete by construction, so the completeness is bounded near the measured figure only
+    assert surf["accuracy_rel"] < 0.007 and surf["accuracy_rel"] < 0.8 * base["accuracy_rel"], \
+        (surf, base)
+    assert surf["completeness"] > 0.47, surf

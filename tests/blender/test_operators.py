@@ -181,15 +181,27 @@ def test_reconstruct_and_import(captured, tmp_path):
     out = os.path.join(out, "ssd")  # one sub-folder per method
     assert s.results[-1].folder == out
     assert {"result.ply", "depth.pfm", "disparity.pfm"} <= set(os.listdir(out))
-    # the result lies on the object, near the true surface
+    # the result lies near the true surface: the imported vertices (world coordinates)
     co = np.empty(len(obj.data.vertices) * 3, np.float32)
     obj.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3).astype(np.float64) @ np.array(obj.matrix_world)[:3, :3].T + \
+        np.array(obj.matrix_world)[:3, 3]
     from scanlab.core.capture import Capture
+    from scanlab.core.metrics import surface_distances
     cap = Capture.load(captured)
-    lo, hi = cap.bounds
-    inside = np.all((co.reshape(-1, 3) > lo - 0.05 * cap.diagonal) &
-                    (co.reshape(-1, 3) < hi + 0.05 * cap.diagonal), axis=1)
-    assert inside.mean() > 0.95
+    d = surface_distances(co, cap.surface_points()) / cap.diagonal
+    # the baseline: the same pixels at one constant depth (the median), a fronto-parallel
+    # plane through the object as seen by the left camera
+    left = cap.cameras[0]
+    x = co @ left.R.T + left.t
+    flat = (x * (np.median(x[:, 2]) / x[:, 2])[:, None] - left.t) @ left.R
+    d_flat = surface_distances(flat, cap.surface_points()) / cap.diagonal
+    # measured (128x96, 8 samples, ssd, median=1), in % of the diagonal, median / 90 %:
+    # the result 0.42 / 1.09, the plane 1.54 / 4.54
+    q50, q90 = np.quantile(d, [0.5, 0.9])
+    f50, f90 = np.quantile(d_flat, [0.5, 0.9])
+    assert q50 < 0.006 and q90 < 0.014, (q50, q90)
+    assert q50 < 0.5 * f50 and q90 < 0.5 * f90, (q50, q90, f50, f90)
     assert bpy.ops.scanlab.import_result(filepath=os.path.join(out, "result.ply")) == \
         {"FINISHED"}
     assert bpy.ops.scanlab.reconstruct("INVOKE_DEFAULT", method="ssd", result_dir="NONE",
