@@ -173,8 +173,11 @@ def test_command_line_rerun_reports_up_to_date_and_failed_runs(first_run, capsys
     assert code == 2 and "--workers sets the size" in capsys.readouterr().err
 
 
-def test_rerun_skips_complete_outputs_and_replaces_only_with_force(first_run):
-    out, plan = first_run["out"], first_run["plan"]
+def test_rerun_skips_complete_outputs_and_replaces_only_with_force(first_run, tmp_path):
+    # on a copy of the first run (times kept): the module's other tests read the original
+    import shutil
+    shutil.copytree(first_run["plan"].parent, tmp_path / "batch")
+    out, plan = tmp_path / "batch" / "out", tmp_path / "batch" / "plan.toml"
     run = out / "sphere" / "stereo" / "ssd__window=3"
     stamp = {p.name: p.stat().st_mtime_ns for p in run.iterdir()}
     cap_stamp = (out / "sphere" / "stereo" / "capture" / "capture.json").stat().st_mtime_ns
@@ -248,6 +251,8 @@ def test_a_second_plan_on_the_same_folder_is_refused(first_run):
 
 # --- a worker killed mid-plan, on an external cluster (the --scheduler path) -------------------
 
+GATE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch_gate.py")
+
 KILL_PLAN = """
 [[objects]]
 name = "sphere"
@@ -267,7 +272,9 @@ grid = { lam = [0.1, 0.3, 1.0, 3.0] }
 def cluster(tmp_path):
     """A Dask scheduler and two worker processes without nannies (a killed one stays dead)."""
     sched_file = tmp_path / "scheduler.json"
-    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", SCANLAB_TEST_GATE=str(gate))
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
                                "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                "--scheduler-file", str(sched_file)], env=env,
@@ -278,7 +285,7 @@ def cluster(tmp_path):
     workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
                                  "--scheduler-file", str(sched_file), "--nthreads", "1",
                                  "--no-nanny", "--no-dashboard", "--host", "127.0.0.1",
-                                 "--name", f"w{i}"], env=env,
+                                 "--preload", str(GATE), "--name", f"w{i}"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                for i in range(2)]
     procs += workers
@@ -286,7 +293,7 @@ def cluster(tmp_path):
     from distributed import Client
     with Client(address, timeout="60s") as client:
         client.wait_for_workers(2, timeout=60)
-    yield address, workers
+    yield address, workers, gate
     for p in procs:
         if p.poll() is None:
             p.kill()
@@ -294,38 +301,52 @@ def cluster(tmp_path):
 
 
 def test_killed_worker_loses_no_finished_result(tmp_path, cluster):
-    address, workers = cluster
+    """The worker that wrote the first result is killed while the other seven runs are held
+    (tests/blender/batch_gate.py); they then all run on the other worker."""
+    address, workers, gate = cluster
     plan = tmp_path / "plan.toml"
     plan.write_text(KILL_PLAN)
     out = tmp_path / "out"
     result = {}
-    thread = threading.Thread(target=lambda: result.update(
-        rows=run_plan(str(plan), str(out), scheduler=address, log=lambda s: None)))
+
+    def run():
+        try:
+            result["rows"] = run_plan(str(plan), str(out), scheduler=address,
+                                      log=lambda s: None)
+        except BaseException as err:  # shown by the assertions below
+            result["error"] = repr(err)
+
+    thread = threading.Thread(target=run)
     thread.start()
-    # wait for the first finished run, then kill the worker that wrote it
-    first, deadline = None, time.time() + 120
-    while first is None and time.time() < deadline and thread.is_alive():
-        found = sorted(out.glob("*/stereo/gc_expansion__*/batch.json"))
-        first = found[0] if found else None
-        time.sleep(0.05)
-    assert first is not None, "no run finished"
-    before = first.read_text()
-    pid = json.loads(before)["pid"]
-    victim = next(w for w in workers if w.pid == pid)
-    survivor = next(w for w in workers if w.pid != pid)
-    victim.send_signal(signal.SIGKILL)
-    killed_at = time.time()
-    thread.join(timeout=180)
+    try:
+        # wait for the first finished run, then kill the worker that wrote it
+        first, deadline = None, time.time() + 300
+        while first is None and time.time() < deadline and thread.is_alive():
+            found = sorted(out.glob("*/stereo/gc_expansion__*/batch.json"))
+            first = found[0] if found else None
+            time.sleep(0.05)
+        assert first is not None, ("no run finished", result.get("error"),
+                                   [(r["run"], r["error"]) for r in result.get("rows", [])])
+        assert len(list(out.glob("*/stereo/gc_expansion__*/batch.json"))) == 1  # the gate held
+        before = first.read_text()
+        pid = json.loads(before)["pid"]
+        victim = next(w for w in workers if w.pid == pid)
+        survivor = next(w for w in workers if w.pid != pid)
+        victim.send_signal(signal.SIGKILL)
+        assert victim.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        (gate / "release").touch()  # the held runs go on (on the survivor)
+    thread.join(timeout=300)
     assert not thread.is_alive(), "the plan did not finish after the kill"
-    assert victim.wait(timeout=10) == -signal.SIGKILL
+    assert "error" not in result, result["error"]
     rows = result["rows"]
     assert len(rows) == 8 and all(r["status"] in ("done", "cached") for r in rows), \
         [(r["run"], r["error"]) for r in rows if r["status"] == "failed"]
-    # the finished result was not lost nor written again; everything after the kill was
-    # written by the remaining worker
+    # the finished result was not lost nor written again; the seven others were written by
+    # the remaining worker after the kill
     assert first.read_text() == before
-    after = [json.loads(m.read_text()) for m in out.glob("*/stereo/*/batch.json")
-             if m.stat().st_mtime > killed_at + 0.5]
-    assert after, "the kill came after the last task: nothing was left for the other worker"
-    assert all(meta["pid"] == survivor.pid for meta in after)
+    others = [json.loads(m.read_text()) for m in out.glob("*/stereo/gc_expansion__*/batch.json")
+              if m != first]
+    assert len(others) == 7 and all(meta["pid"] == survivor.pid for meta in others), \
+        [meta["pid"] for meta in others]
     assert not [p for p in out.glob("*/stereo/.*")], "a partial folder was left"
