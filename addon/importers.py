@@ -252,56 +252,83 @@ def import_result(result, name, collection=RESULTS_COLLECTION, capture=None, met
     """
     meta = {"scanlab_result": getattr(result, "kind", type(result).__name__)}
     meta.update(metadata or {})
-    if isinstance(result, R.DepthMap):
-        colors = _capture_colors(result, capture)
-        if colors is not None and colors is not result.colors:
-            result = R.DepthMap(result.depth, result.camera, result.disparity, colors,
-                                result.mask, result.extras)
-        m = result.to_mesh()
-        return _object(name, mesh_from_arrays(name, m.vertices, m.faces, m.colors), collection,
-                       meta)
-    if isinstance(result, R.Mesh):
-        return _mesh_object(result, name, collection, meta, texture)
-    if isinstance(result, R.PointCloud):
-        return import_points(result.points, name, result.colors, result.normals, collection,
-                             metadata=meta)
-    if isinstance(result, R.VoxelGrid):
-        sp = result.surface_points()
-        meta["voxel_size"] = float(result.voxel_size)
-        me = mesh_from_arrays(name, sp.points, colors=sp.colors)
-        obj = _object(name, me, collection, meta)
-        mod = obj.modifiers.new("ScanLab Voxels", "NODES")
-        mod.node_group = voxels_node_group(float(result.voxel_size))
-        mesh = result.extras.get("mesh")
-        if isinstance(mesh, R.Mesh):  # the coloured marching-cubes surface: a second object
-            child = _mesh_object(mesh, f"{name} mesh", collection,
-                                 dict(meta, scanlab_result="mesh"), None)
-            child.parent = obj
-            obj["scanlab_mesh_object"] = child.name
-        return obj
-    if isinstance(result, R.NormalMap):
-        images = normal_map_images(result, name)
-        meta.update({f"{k}_image": img.name for k, img in images.items()})
-        if result.depth is not None:
-            return _relief_object(result, name, images, collection, meta)
-        valid = np.ones(result.normals.shape[:2], bool) if result.mask is None else result.mask
-        pts = np.zeros((0, 3))
-        obj = _object(name, mesh_from_arrays(name, pts), collection, meta)
-        obj["scanlab_pixels"] = int(valid.sum())
-        return obj
-    if isinstance(result, R.CameraSet):
-        obj = import_points(result.points.points, name, result.points.colors,
-                            collection=collection, metadata=meta)
-        # photographs: each recovered camera shows its photo as background image
-        images_dir = result.extras.get("images_dir")
-        for cam in result.cameras:
-            photo = os.path.join(images_dir, cam.name) if images_dir else None
-            import_camera(cam, collection=collection, parent=obj,
-                          background=photo if photo and os.path.isfile(photo) else None)
-        _camera_set_paths(result, name, obj, collection, capture)
-        return obj
-    raise InputError(f"cannot import a {type(result).__name__}; ScanLab imports DepthMap, "
-                     "PointCloud, Mesh, VoxelGrid, NormalMap and CameraSet")
+    importer = next((_IMPORTERS[c] for c in type(result).__mro__ if c in _IMPORTERS), None)
+    if importer is None:
+        raise InputError(f"cannot import a {type(result).__name__}; ScanLab imports "
+                         f"{', '.join(c.__name__ for c in _IMPORTERS)}")
+    return importer(result, name, collection, meta, capture, texture)
+
+
+def _import_depth(result, name, collection, meta, capture, texture):
+    """A mesh of the depth map without triangles across depth jumps, coloured by the capture's
+    reference image when the result has no colours."""
+    colors = _capture_colors(result, capture)
+    if colors is not None and colors is not result.colors:
+        result = R.DepthMap(result.depth, result.camera, result.disparity, colors,
+                            result.mask, result.extras)
+    m = result.to_mesh()
+    return _object(name, mesh_from_arrays(name, m.vertices, m.faces, m.colors), collection, meta)
+
+
+def _import_mesh(result, name, collection, meta, capture, texture):
+    return _mesh_object(result, name, collection, meta, texture)
+
+
+def _import_points(result, name, collection, meta, capture, texture):
+    return import_points(result.points, name, result.colors, result.normals, collection,
+                         metadata=meta)
+
+
+def _import_voxels(result, name, collection, meta, capture, texture):
+    """The surface voxels as cubes (Geometry Nodes); the coloured marching-cubes surface, when
+    the method made one, as a second object parented to it."""
+    sp = result.surface_points()
+    meta["voxel_size"] = float(result.voxel_size)
+    me = mesh_from_arrays(name, sp.points, colors=sp.colors)
+    obj = _object(name, me, collection, meta)
+    mod = obj.modifiers.new("ScanLab Voxels", "NODES")
+    mod.node_group = voxels_node_group(float(result.voxel_size))
+    mesh = result.extras.get("mesh")
+    if isinstance(mesh, R.Mesh):
+        child = _mesh_object(mesh, f"{name} mesh", collection,
+                             dict(meta, scanlab_result="mesh"), None)
+        child.parent = obj
+        obj["scanlab_mesh_object"] = child.name
+    return obj
+
+
+def _import_normals(result, name, collection, meta, capture, texture):
+    """A relief mesh of the integrated depth with the normal-map material, or an empty mesh
+    holding the images' names when there is no depth."""
+    images = normal_map_images(result, name)
+    meta.update({f"{k}_image": img.name for k, img in images.items()})
+    if result.depth is not None:
+        return _relief_object(result, name, images, collection, meta)
+    valid = np.ones(result.normals.shape[:2], bool) if result.mask is None else result.mask
+    obj = _object(name, mesh_from_arrays(name, np.zeros((0, 3))), collection, meta)
+    obj["scanlab_pixels"] = int(valid.sum())
+    return obj
+
+
+def _import_cameras(result, name, collection, meta, capture, texture):
+    """The sparse points, a camera object per pose parented to them, and the camera paths."""
+    obj = import_points(result.points.points, name, result.points.colors,
+                        collection=collection, metadata=meta)
+    # photographs: each recovered camera shows its photo as background image
+    images_dir = result.extras.get("images_dir")
+    for cam in result.cameras:
+        photo = os.path.join(images_dir, cam.name) if images_dir else None
+        import_camera(cam, collection=collection, parent=obj,
+                      background=photo if photo and os.path.isfile(photo) else None)
+    _camera_set_paths(result, name, obj, collection, capture)
+    return obj
+
+
+#: Result type -> its importer ``(result, name, collection, meta, capture, texture) -> Object``
+#: (the most derived type that is listed wins).
+_IMPORTERS = {R.DepthMap: _import_depth, R.Mesh: _import_mesh, R.PointCloud: _import_points,
+              R.VoxelGrid: _import_voxels, R.NormalMap: _import_normals,
+              R.CameraSet: _import_cameras}
 
 
 def _camera_set_paths(result, name, obj, collection, capture):
