@@ -9,7 +9,6 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".cache" / "numba"))
 
 import pytest  # noqa: E402
-from hypothesis import settings  # noqa: E402
 
 DATA = ROOT / "tests" / "data"
 
@@ -24,12 +23,16 @@ REQUIRED = {"bpy": "bpy", "numba": "numba", "cv2": "opencv-python-headless",
 #: says how many were left out. Refused under CI.
 WITHOUT_BLENDER = "SCANLAB_TESTS_WITHOUT_BLENDER"
 
-# Property-based tests: the same examples on every run (derandomize: the seed comes from each
-# test's own source), no example database carried between runs. HYPOTHESIS_PROFILE=explore
-# searches with fresh random examples on a developer's machine.
-settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
-settings.register_profile("explore", derandomize=False)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def _hypothesis_profiles():
+    """Property-based tests: the same examples on every run (derandomize: the seed comes from
+    each test's own source), no example database carried between runs. HYPOTHESIS_PROFILE=
+    explore searches with fresh random examples on a developer's machine."""
+    from hypothesis import settings
+    settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+    settings.register_profile("explore", derandomize=False)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def _without_blender():
@@ -51,6 +54,7 @@ def pytest_configure(config):
     if missing:
         raise pytest.UsageError(f"test dependencies missing: {', '.join(missing)}; run make "
                                 f"setup (or pip install -r requirements.txt)")
+    _hypothesis_profiles()
 
 
 def pytest_ignore_collect(collection_path, config):
@@ -62,6 +66,7 @@ def pytest_ignore_collect(collection_path, config):
 
 
 def pytest_report_header(config):
+    from hypothesis import settings
     line = f"hypothesis profile: {settings._current_profile}"
     if _without_blender():
         line += f"; {WITHOUT_BLENDER} is set: the Blender tests (tests/blender) are left out"
