@@ -191,9 +191,12 @@ def test_bad_input():
 def test_registry_needs_are_declared_consistently():
     """Every declared need names a registered method that fits the rig and settings the rig
     has; every method of every rig resolves to a rule."""
+    registry.methods()  # loads the families (and core/rigs.py's declarations)
     for (method, rig), need in registry._NEEDS.items():
-        m = registry.get(method)
-        assert rig in m.rigs, (method, rig)
+        if method == "*":  # every method of the rig
+            assert registry.methods(rig=rig), rig
+        else:
+            assert rig in registry.get(method).rigs, (method, rig)
         names = {p.name for p in registry.rig(rig)["params"]}
         assert set(need["settings"]) <= names, (method, rig)
     for kind in registry.rigs():
