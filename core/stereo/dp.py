@@ -150,13 +150,29 @@ def auto_occlusion(vol, factor=0.2):
 
     A match replaces two occlusions, so the occlusion cost must exceed half a typical correct
     match; above that it acts as the price of a unit disparity jump.
+
+    Only informative pixels count (cost spread above 1 % of the 99th percentile): on a render
+    of an object against a black world most pixels have the same cost at every disparity, and
+    their zero spread would set the cost near zero, so that the whole object ended occluded.
     """
     H, W, D = vol.shape
     rng = np.random.default_rng(0)
     s = vol[rng.integers(0, H, 4000), rng.integers(0, W, 4000)]
+    spread = s.max(axis=1) - s.min(axis=1)
+    informative = spread > 0.01 * float(np.percentile(spread, 99))
+    if informative.sum() < 1000:
+        # mostly flat images: draw the sample from the informative pixels of the whole volume
+        full = vol.max(axis=2) - vol.min(axis=2)
+        ys, xs = np.nonzero(full > 0.01 * float(np.percentile(full, 99)))
+        if len(ys):
+            pick = rng.integers(0, len(ys), 4000)
+            s = vol[ys[pick], xs[pick]]
+            spread = s.max(axis=1) - s.min(axis=1)
+            informative = np.ones(len(s), bool)
+    if informative.any():
+        s, spread = s[informative], spread[informative]
     lo = float(np.median(s.min(axis=1)))
-    spread = float(np.median(s.max(axis=1) - s.min(axis=1)))
-    return max(lo + factor * spread, 1e-6)
+    return max(lo + factor * float(np.median(spread)), 1e-6)
 
 
 def match(left, right, min_disparity, max_disparity, params=None, progress=None,
