@@ -14,7 +14,7 @@ from scanlab.addon import importers
 from scanlab.addon.scene import reset_scene
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
-from scanlab.core.surface.synthetic import bumpy_object, partial_scans
+from ..scenes.surface import bumpy_object, partial_scans
 
 pytestmark = pytest.mark.blender
 
