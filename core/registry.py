@@ -246,7 +246,7 @@ def register_needs(method, rig, settings=None, why="", coverage=None, limit=""):
                                              "limit": ""})
     need["settings"].update(settings or {})
     need["coverage"].update(coverage or {})
-    need["why"] = why or need["why"]
+    need["why"] = "; ".join(x for x in (need["why"], why) if x)
     need["limit"] = limit or need["limit"]
 
 

@@ -250,6 +250,10 @@ _ALL_ROUND = {"rings": (">=", 2), "elevation_deg": ("~", -30.0),
 _WHY_RINGS = "a ring below and one above see under the object and into its concavities"
 for _method in ("visual_hull", "pmvs", "plane_sweep"):
     register_needs(_method, "ring", settings=_ALL_ROUND, why=_WHY_RINGS)
+# pmvs on the zoo's pretzel with those rings: 1.11 % / 77 % at 160x120, 0.35 % / 100 % at
+# 320x240 (bench_defaults): the 0.5 % needs the finer pixels
+register_needs("pmvs", "ring", settings={"resolution_x": ("~", 320), "resolution_y": ("~", 240)},
+               why="patches need the finer pixels for 0.5 %")
 # space carving on the cup: 6 rings of 10 from -45 to 80 deg at 128x96 reach 1.06 % / 90.3 %
 # (tests/blender/test_voxel_cup.py), three rings 5.2 % / 57 %
 register_needs("space_carving", "ring", settings={
@@ -275,3 +279,6 @@ register_needs("bundle_adjustment", "orbit", limit=(
     "on a thin tube (the zoo's knot) bundle adjustment converged to wrong poses both at the "
     "defaults (60 frames, 160x120: 156 deg mean rotation error, every frame placed) and at 24 "
     "frames of 200x150; metrics.json trust says when it happens"))
+register_needs("example_based", "light_dome", limit=(
+    "on the zoo's glossy blob example_based stays at 7.3 deg mean normal error (7.1 deg at "
+    "320x240) against the 5 deg aimed at"))

@@ -250,7 +250,7 @@ def test_fit_rig_for_a_concave_object_on_a_ring():
     choice silently, a requirement set by hand is kept with a warning."""
     settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {})
     assert chosen == {"rings": 2, "elevation_deg": -30.0, "second_elevation_deg": 60.0,
-                      "views": 16} and warnings == []
+                      "views": 16, "resolution_x": 320, "resolution_y": 240} and warnings == []
     settings, chosen, warnings = registry.fit_rig("pmvs", "ring", {"views": 40})
     assert settings["views"] == 40 and "views" not in chosen and warnings == []
     assert registry.fit_rig("space_carving", "ring", {})[1]["rings"] == 6
