@@ -208,9 +208,7 @@ def _parser():
                    help="the merged mesh, in the first scan's frame")
     s.add_argument("--method", default="tsdf", choices=("tsdf", "poisson"))
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="voxel_frac, min_overlap, coarse, ransac_iterations, icp_method, "
-                   "icp_trim, relax_iterations, samples; tsdf: resolution, voxel_size, "
-                   "truncation; poisson: depth, screening, trim")
+                   help="a merge parameter (repeatable; 'scanlab methods' lists them)")
     s.add_argument("--force", action="store_true")
 
     s = sub.add_parser("mesh", help="a watertight mesh from oriented points (Poisson or TSDF)")
@@ -295,6 +293,11 @@ def _cmd_methods(args):
             extra = f" (scans: {scan[prm.name]})" if prm.name in scan else ""
             print(f"      --fuse-set {prm.name}={prm.default!s:<8} {prm.type.__name__}: "
                   f"{prm.help}{extra}")
+    print("\nMerge (scanlab merge, parameters with --set NAME=VALUE):")
+    for st in registry.steps("registration"):
+        print(f"  {st.name:<18} {st.summary}")
+        for prm in st.params:
+            print(f"      --set {prm.name}={prm.default!s:<8} {prm.type.__name__}: {prm.help}")
     return 0
 
 
@@ -328,6 +331,8 @@ def methods_markdown():
         out += [f"### `{st.name}`", "", st.summary + (f"; scans and reconstructions use {scan}"
                                                       if scan else ""), ""] + \
             _param_rows(st.params) + [""]
+    for st in registry.steps("registration"):
+        out += [f"## `scanlab {st.name}`", "", st.summary, ""] + _param_rows(st.params) + [""]
     return "\n".join(out)
 
 

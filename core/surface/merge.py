@@ -15,8 +15,8 @@ Everything is in the first scan's frame. A scan that overlaps no scan connected 
 is reported in ``unmatched`` and left out, never silently.
 
 The parameters are declared with :class:`core.registry.Param` (typed, ranged, checked) in
-:data:`MERGE_PARAMS`; they are not a registered method because merge runs on scans, not on a
-capture.
+:data:`MERGE_PARAMS`; merge runs on scans, not on a capture, so it is not a method but the
+registry's step ``merge`` (:mod:`.methods`), listed with them by ``scanlab methods``.
 """
 
 from dataclasses import dataclass, field

@@ -1,5 +1,6 @@
 """The surface family's entries in :mod:`core.registry`: the fusion steps ``tsdf`` and
-``poisson`` (``scan --fuse``, ``reconstruct --fuse``, the operator's Fuse, ``scanlab mesh``).
+``poisson`` (``scan --fuse``, ``reconstruct --fuse``, the operator's Fuse, ``scanlab mesh``)
+and the ``merge`` step (``scanlab merge``, its parameters declared in :mod:`.merge`).
 
 Their parameters are listed once, here: the command line checks ``--fuse-set`` and
 ``mesh --set`` against them, the operator describes its Fusion parameters from them and
@@ -9,6 +10,7 @@ reconstructions use smaller grids (``job_defaults``) so that the UV atlas stays 
 """
 
 from ..registry import Param, Step, register_step
+from .merge import MERGE_PARAMS
 
 TSDF = register_step(Step("tsdf", "fusion", (
     Param("resolution", int, 256, "voxels along the longest side of the fused box (when "
@@ -28,3 +30,7 @@ POISSON = register_step(Step("poisson", "fusion", (
           0.0),
 ), "screened Poisson reconstruction of oriented points: a watertight mesh",
     job_defaults=(("depth", 7),)))
+
+MERGE = register_step(Step("merge", "registration", MERGE_PARAMS,
+                           "scans of unknown pose into one mesh: coarse registration, ICP of "
+                           "every overlapping pair, global relaxation, volumetric merge"))

@@ -173,9 +173,12 @@ def test_fusion_parameters_are_the_registry_s(tmp_path, capsys):
     from scanlab.core.surface import FUSE_METHODS
     from scanlab.jobs.cli import main, methods_markdown
     from scanlab.jobs.fused_scan import resolve_options
+    from scanlab.core.surface.merge import MERGE_PARAMS
     steps = {s.name: s for s in registry.steps("fusion")}
     assert sorted(steps) == sorted(FUSE_METHODS)
+    assert registry.step("merge").params == MERGE_PARAMS  # scanlab merge --set
     md = methods_markdown()
+    assert "## `scanlab merge`" in md and all(f"| `{p.name}` |" in md for p in MERGE_PARAMS)
     for st in steps.values():
         assert f"### `{st.name}`" in md
         for p in st.params:
