@@ -233,8 +233,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true",
                     help="leave out the slow methods (" + ", ".join(SLOW) + ")")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per method (best kept)")
+    ap.add_argument("--pairs", default="", help="comma-separated pair names (default: all: "
+                    + ", ".join(p[0] for p in PAIRS) + ")")
     ap.add_argument("--no-speed", action="store_true", help="skip the megapixel speed run")
     args, _ = ap.parse_known_args(argv)
+    pairs = tuple(p for p in PAIRS if not args.pairs or p[0] in args.pairs.split(","))
     import numba
     print(f"numba threads: {numba.get_num_threads()}; {_load()}")
     methods = [m for m in args.methods.split(",") if m and not (args.quick and m in SLOW)]
@@ -249,9 +252,9 @@ def main(argv=None):
                       meth.resolve(dict(METHODS.get(m, {}), check_rectified=False)))
         except Exception as err:  # noqa: BLE001
             print(f"  ({m}: not run: {err})")
-    run_pairs(methods, repeats=args.repeats)
+    run_pairs(methods, pairs, repeats=args.repeats)
     if "sgm" in methods:
-        sgm_against_sgbm(repeats=max(3, args.repeats))
+        sgm_against_sgbm(pairs, repeats=max(3, args.repeats))
     if not args.no_speed:
         speed()
 

@@ -22,25 +22,42 @@ from .pipeline import run_capture
 __all__ = ["register_pair_method"]
 
 
-def register_pair_method(name, pair, params, summary, label="", match=None):
+def register_pair_method(name, pair, params, summary, label="", match=None, kernels=None):
     """Register a two-view method from its ``pair`` function.
 
     ``match`` (optional) has the signature of ``pair`` but returns ``(disparity, extras)``;
     the capture adapter then keeps the extras (cost, DSI, energy) in the DepthMap.
+    ``kernels``: the numba kernels (dispatchers) the method runs at its defaults; when their
+    compiled code is not in the cache yet, the first call says so through ``progress`` before
+    it compiles (:func:`.common.compile_notice`).
     """
+    from .common import compile_notice
     inner = match or pair
+    mods = tuple(kernels or ())
+
+    def noticed(left, right, min_disparity, max_disparity, params=None, progress=None,
+                cancelled=None):
+        compile_notice(progress, name, mods)
+        return pair(left, right, min_disparity, max_disparity, params, progress, cancelled)
+
+    def noticed_match(left, right, min_disparity, max_disparity, params=None, progress=None,
+                      cancelled=None):
+        compile_notice(progress, name, mods)
+        return inner(left, right, min_disparity, max_disparity, params, progress, cancelled)
+
+    noticed.__name__, noticed.__doc__ = pair.__name__, pair.__doc__
 
     def run(capture, params, progress=None, cancelled=None):
-        return run_capture(capture, params, inner, progress, cancelled, name=name)
+        return run_capture(capture, params, noticed_match, progress, cancelled, name=name)
 
     run.__name__ = f"{name}_run"
     return register(Method(name=name, family="stereo", rigs=("stereo",), result="depth",
-                           params=tuple(params), run=run, summary=summary, pair=pair,
+                           params=tuple(params), run=run, summary=summary, pair=noticed,
                            label=label or name))
 
 
 def _register_local():
-    from . import local
+    from . import cost as costs, local, postprocess
 
     def matcher(cost):
         def m(left, right, dmin, dmax, params=None, progress=None, cancelled=None):
@@ -54,8 +71,10 @@ def _register_local():
                            "winner-take-all"),
             ("census", "Census", "window sum of census Hamming distances (robust to exposure "
                                  "changes), winner-take-all")):
+        extra = {"census": (costs._census,), "ncc": (costs.box_sum,)}.get(cost, ())
         register_pair_method(cost, local.make_pair(cost), local.PARAMS, summary, label,
-                             match=matcher(cost))
+                             match=matcher(cost),
+                             kernels=(costs._strips, postprocess._fill) + extra)
 
 
 _register_local()

@@ -139,3 +139,34 @@ def defaults(param_list, **overrides):
     values = {p.name: p.default for p in param_list}
     values.update(overrides)
     return values
+
+
+def cold_kernels(kernels):
+    """The numba kernels (cached dispatchers) among ``kernels`` that have no compiled code
+    yet, neither in this process nor in the cache (missing or stale index): their first call
+    compiles.
+
+    Reads numba's cache index through its (private) cache object; if that is not available
+    the answer is an empty list (no notice rather than a wrong one).
+    """
+    cold = []
+    for f in kernels:
+        if getattr(f, "_cache", None) is None or f.signatures:
+            continue
+        try:
+            if not f._cache._cache_file._load_index():
+                cold.append(f)
+        except Exception:  # noqa: BLE001 - numba internals changed: say nothing
+            return []
+    return cold
+
+
+def compile_notice(progress, method, kernels):
+    """Tell the user (through ``progress``) that this first call compiles, and roughly how
+    long it takes, instead of sitting silent."""
+    from ..progress import report
+    cold = cold_kernels(kernels)
+    if cold:
+        report(progress, 0.0, f"{method}: first run, compiling {len(cold)} numba kernels "
+               f"(about {10 * len(cold)} s on 2 idle cores, several times that on a busy "
+               "machine; cached for later runs)")

@@ -200,9 +200,11 @@ def pair(left, right, min_disparity, max_disparity, params=None, progress=None,
 
 def _register():
     from . import register_pair_method
+    from .cost import _census, _strips
+    from .postprocess import _fill
     register_pair_method("dp", pair, PARAMS, "scanline dynamic programming (Cox et al.): "
                          "match / occlusion moves, ordering constraint, disparity band",
-                         "Scanline DP", match=match)
+                         "Scanline DP", match=match, kernels=(_dp, _strips, _census, _fill))
 
 
 _register()

@@ -31,6 +31,7 @@ from ..memory import check_allocation
 from ..progress import check_cancelled, report, subrange
 from ..registry import Param
 from .common import POST_PARAMS, RANGE_PARAMS, defaults, finish, prepare
+from . import postprocess
 from .postprocess import fill_row
 
 #: Path cost padding at the ends of the disparity range (int16; never a minimum).
@@ -494,7 +495,8 @@ def _register():
     register_pair_method("sgm", pair, PARAMS, "semi-global matching (Hirschmüller): census "
                          "cost aggregated along 8 scanline directions, sub-pixel winner, "
                          "uniqueness and left-right checks, background fill, median",
-                         "Semi-global matching", match=match)
+                         "Semi-global matching", match=match,
+                         kernels=(_census_volume, _aggregate, _select, postprocess._median))
 
 
 _register()

@@ -187,3 +187,31 @@ def test_sgm_recovers_a_shift_and_rejects_bad_parameters():
     for bad in ({"paths": 6}, {"census_window": 4}, {"window": 2}):
         with pytest.raises(InputError):
             m.pair(left, right, 0, 15, dict(p, **bad))
+
+
+def test_first_call_says_it_compiles(tmp_path, monkeypatch):
+    """A kernel with no cached code is reported before its first call, and not after."""
+    import importlib
+    from scanlab.core.stereo.common import cold_kernels, compile_notice
+    (tmp_path / "fresh_kernel.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("fresh_kernel")
+    said = []
+    compile_notice(lambda f, msg: said.append(msg), "demo", [mod.twice])
+    assert len(said) == 1 and "first run, compiling 1 numba kernels" in said[0]
+    assert mod.twice(3) == 6
+    assert cold_kernels([mod.twice]) == []
+    # the methods' own kernel lists name real cached kernels
+    for name in ("sgm", "ssd", "dp"):
+        m = registry.get(name)
+        m.pair(*_shift_pair(), 0, 7, m.resolve({"check_rectified": False}))
+        said.clear()
+        m.pair(*_shift_pair(), 0, 7, m.resolve({"check_rectified": False}),
+               progress=lambda f, msg: said.append(msg))
+        assert not any("compiling" in s for s in said), (name, said)
+
+
+def _shift_pair():
+    img = np.random.default_rng(2).random((24, 50)).astype(np.float32)
+    return img[:, :44], img[:, 3:47]
