@@ -70,7 +70,7 @@ def run_colmap(images, work):
     stats = {"frames_placed": rec.num_reg_images(), "points": rec.num_points3D(),
              "observations": int(sum(len(p.track.elements) for p in rec.points3D.values())),
              "reprojection_error_mean_px": float(rec.compute_mean_reprojection_error()),
-             "focal_px": float(cam.params[0]), "model": str(cam.model)}
+             "focal_px": float(cam.params[0]), "model": str(cam.model).split(".")[-1]}
     return stats, poses, seconds
 
 
