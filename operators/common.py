@@ -79,3 +79,115 @@ def refused_while_busy(op):
 def release_long_job():
     """End the running long job (every exit path of a modal operator calls this)."""
     _long_job["name"] = None
+
+
+class WorkerJob:
+    """execute / invoke / modal / cancel of an operator whose job runs in a worker thread.
+
+    Headless (or without a window) the job blocks; from the UI it runs in a thread while a modal
+    timer shows its progress in the status bar, Esc cancels. Blender data is touched only on the
+    main thread: the operator class defines
+
+    - ``_setup(context) -> job`` (a dict; reads properties and Blender data),
+    - ``_run(job, progress=None, cancelled=None) -> done`` (pure computation and files, the
+      worker thread's part: ``jobs.runner`` for a reconstruction),
+    - ``_finish(context, job, done, seconds) -> {'FINISHED'}`` (import, report),
+    - ``_label(job) -> str`` (status bar and messages) and ``_busy(job) -> str`` (what another
+      long job is told is running).
+    """
+
+    def _run_context(self, context):
+        """The context manager the blocking run is wrapped in (default: none)."""
+        import contextlib
+        return contextlib.nullcontext()
+
+    def execute(self, context):
+        import time
+        if refused_while_busy(self):
+            return {"CANCELLED"}
+        try:
+            job = self._setup(context)
+            t0 = time.perf_counter()
+            with self._run_context(context):
+                done = self._run(job)
+            return self._finish(context, job, done, time.perf_counter() - t0)
+        except ScanLabError as err:
+            return report_error(self, err)
+
+    def invoke(self, context, event):
+        import threading
+        import time
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            job = self._setup(context)
+        except ScanLabError as err:
+            return report_error(self, err)
+        if not claim_long_job(self, self._busy(job)):
+            return {"CANCELLED"}
+        job.update(fraction=0.0, message="starting", done=None, error=None,
+                   t0=time.perf_counter())
+        self._job = job
+        self._cancel = threading.Event()
+
+        def progress(fraction, message=""):
+            job["fraction"], job["message"] = fraction, message
+
+        def work():
+            try:
+                job["done"] = self._run(job, progress=progress, cancelled=self._cancel.is_set)
+            except BaseException as err:  # noqa: BLE001 - handed to the main thread
+                job["error"] = err
+
+        self._thread = threading.Thread(target=work, name=f"{self.bl_idname}-worker",
+                                        daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        status(context, None)
+        release_long_job()
+
+    def cancel(self, context):
+        """Blender ends the modal run (file load, window closed): stop as Esc would."""
+        self._cancel.set()
+        self._thread.join()
+        self._end(context)
+
+    def modal(self, context, event):
+        import time
+        from ..core.errors import CancelledError
+        job = self._job
+        if event.type == "ESC":
+            self._cancel.set()
+            self._thread.join()
+            self._end(context)
+            self.report({"WARNING"}, f"{self._label(job)} cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self._thread.is_alive():
+            context.window_manager.progress_update(int(100 * job["fraction"]))
+            status(context, f"ScanLab {self._label(job)}: {job['message']} "
+                            f"({100 * job['fraction']:.0f} %) - Esc to cancel")
+            return {"RUNNING_MODAL"}
+        self._end(context)
+        err = job["error"]
+        if isinstance(err, CancelledError):
+            self.report({"WARNING"}, f"{self._label(job)} cancelled")
+            return {"CANCELLED"}
+        if isinstance(err, ScanLabError):
+            return report_error(self, err)
+        if err is not None:
+            raise err
+        try:
+            return self._finish(context, job, job["done"], time.perf_counter() - job["t0"])
+        except ScanLabError as err2:
+            return report_error(self, err2)

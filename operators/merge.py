@@ -12,18 +12,15 @@ progress; Esc cancels. Blender data is read before the thread starts and written
 """
 
 import json
-import threading
-import time
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
 from ..addon import importers
-from ..core.errors import CancelledError, ScanLabError
+from ..core.errors import ScanLabError
 from ..core.surface._common import estimate_normals, vertex_normals
-from .common import (claim_long_job, parse_assignments, refused_while_busy, release_long_job,
-                     report_error, status)
+from .common import WorkerJob, parse_assignments
 
 
 def _scan_arrays(obj):
@@ -46,7 +43,7 @@ def _scan_arrays(obj):
     return pts, estimate_normals(pts, orient="outward"), True
 
 
-class SCANLAB_OT_align_merge(bpy.types.Operator):
+class SCANLAB_OT_align_merge(WorkerJob, bpy.types.Operator):
     """Align the selected scans (their current transforms are the rough alignment), write the
     refined transforms back and add the merged mesh as a new result"""
 
@@ -147,90 +144,13 @@ class SCANLAB_OT_align_merge(bpy.types.Operator):
                         + ": PCA normals turned away from their centroid")
         return {"FINISHED"}
 
-    def execute(self, context):
-        if refused_while_busy(self):
-            return {"CANCELLED"}
-        try:
-            job = self._setup(context)
-            t0 = time.perf_counter()
-            done = self._run(job)
-            return self._finish(context, job, done, time.perf_counter() - t0)
-        except ScanLabError as err:
-            return report_error(self, err)
+    @staticmethod
+    def _label(job):
+        return "Align and Merge"
 
-    # --- modal: the job in a worker thread ------------------------------------------------
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            job = self._setup(context)
-        except ScanLabError as err:
-            return report_error(self, err)
-        if not claim_long_job(self, "Align and Merge"):
-            return {"CANCELLED"}
-        job.update(fraction=0.0, message="starting", done=None, error=None,
-                   t0=time.perf_counter())
-        self._job = job
-        self._cancel = threading.Event()
-
-        def progress(fraction, message=""):
-            job["fraction"], job["message"] = fraction, message
-
-        def work():
-            try:
-                job["done"] = self._run(job, progress=progress, cancelled=self._cancel.is_set)
-            except BaseException as err:  # noqa: BLE001 - handed to the main thread
-                job["error"] = err
-
-        self._thread = threading.Thread(target=work, name="scanlab-merge", daemon=True)
-        self._thread.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        status(context, None)
-        release_long_job()
-
-    def cancel(self, context):
-        """Blender ends the modal run (file load, window closed): stop as Esc would."""
-        self._cancel.set()
-        self._thread.join()
-        self._end(context)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC":
-            self._cancel.set()
-            self._thread.join()
-            self._end(context)
-            self.report({"WARNING"}, "Align and Merge cancelled")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        if self._thread.is_alive():
-            context.window_manager.progress_update(int(100 * job["fraction"]))
-            status(context, f"ScanLab merge: {job['message']} "
-                            f"({100 * job['fraction']:.0f} %) - Esc to cancel")
-            return {"RUNNING_MODAL"}
-        self._end(context)
-        err = job["error"]
-        if isinstance(err, CancelledError):
-            self.report({"WARNING"}, "Align and Merge cancelled")
-            return {"CANCELLED"}
-        if isinstance(err, ScanLabError):
-            return report_error(self, err)
-        if err is not None:
-            raise err
-        try:
-            return self._finish(context, job, job["done"], time.perf_counter() - job["t0"])
-        except ScanLabError as err2:
-            return report_error(self, err2)
+    @staticmethod
+    def _busy(job):
+        return "Align and Merge"
 
 
 CLASSES = (SCANLAB_OT_align_merge,)

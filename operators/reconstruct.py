@@ -16,19 +16,16 @@ data is touched only on the main thread (loading the capture, importing the resu
 
 import json
 import os
-import threading
-import time
 
 import bpy
 
 from ..addon import importers, preferences, properties
 from ..core import registry
 from ..core.capture import Capture
-from ..core.errors import CancelledError, ScanLabError
+from ..core.errors import ScanLabError
 from ..jobs import runner
 from ..jobs.fused_scan import resolve_options
-from .common import (abspath, claim_long_job, parse_assignments, refused_while_busy,
-                     release_long_job, report_error, status)
+from .common import WorkerJob, abspath, parse_assignments
 
 _FIXED = ("method", "capture_dir", "result_dir", "overwrite", "params", "use_panel_params",
           "import_result", "import_as", "fuse", "texture", "texture_size", "fuse_params")
@@ -113,7 +110,7 @@ def run_job(method, capture, params, folder, options=None, overwrite=False, prog
 _NOT_SHOWN = ("method", "rig", "params", "timings", "fused")
 
 
-class _Base:
+class _Base(WorkerJob):
     """Behaviour of the generated operator class."""
 
     bl_idname = "scanlab.reconstruct"
@@ -150,7 +147,7 @@ class _Base:
         return run_job(job["method"], job["capture"], job["params"], job["folder"],
                        job["options"], job["overwrite"], progress, cancelled)
 
-    def _finish_import(self, context, job, summary, seconds):
+    def _finish(self, context, job, summary, seconds):
         s = context.scene.scanlab
         method, capture, result = job["method"], job["capture"], summary["result"]
         folder, kept = job["folder"] or "", job["kept"]
@@ -191,92 +188,16 @@ class _Base:
                        "replace it)" if kept else ""))
         return {"FINISHED"}
 
-    def execute(self, context):
-        if refused_while_busy(self):
-            return {"CANCELLED"}
-        try:
-            job = self._setup(context)
-            t0 = time.perf_counter()
-            with preferences.applied(context):
-                summary = self._run(job)
-            return self._finish_import(context, job, summary, time.perf_counter() - t0)
-        except ScanLabError as err:
-            return report_error(self, err)
+    def _run_context(self, context):
+        return preferences.applied(context)
 
-    # --- modal: the job in a worker thread ------------------------------------------------
-    def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
-            return self.execute(context)
-        try:
-            job = self._setup(context)
-        except ScanLabError as err:
-            return report_error(self, err)
-        if not claim_long_job(self, f"a {job['method'].name} reconstruction"):
-            return {"CANCELLED"}
-        job.update(fraction=0.0, message="starting", summary=None, error=None,
-                   t0=time.perf_counter())
-        self._job = job
-        self._cancel = threading.Event()
+    @staticmethod
+    def _label(job):
+        return job["method"].name
 
-        def progress(fraction, message=""):
-            job["fraction"], job["message"] = fraction, message
-
-        def work():
-            try:
-                job["summary"] = self._run(job, progress=progress, cancelled=self._cancel.is_set)
-            except BaseException as err:  # noqa: BLE001 - handed to the main thread
-                job["error"] = err
-
-        self._thread = threading.Thread(target=work, name="scanlab-reconstruct", daemon=True)
-        self._thread.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        status(context, None)
-        release_long_job()
-
-    def cancel(self, context):
-        """Blender ends the modal run (file load, window closed): stop as Esc would."""
-        self._cancel.set()
-        self._thread.join()
-        self._end(context)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC":
-            self._cancel.set()
-            self._thread.join()
-            self._end(context)
-            self.report({"WARNING"}, f"{job['method'].name} cancelled")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        if self._thread.is_alive():
-            context.window_manager.progress_update(int(100 * job["fraction"]))
-            status(context, f"ScanLab {job['method'].name}: {job['message']} "
-                            f"({100 * job['fraction']:.0f} %) - Esc to cancel")
-            return {"RUNNING_MODAL"}
-        self._end(context)
-        err = job["error"]
-        if isinstance(err, CancelledError):
-            self.report({"WARNING"}, f"{job['method'].name} cancelled")
-            return {"CANCELLED"}
-        if isinstance(err, ScanLabError):
-            return report_error(self, err)
-        if err is not None:
-            raise err
-        try:
-            return self._finish_import(context, job, job["summary"],
-                                       time.perf_counter() - job["t0"])
-        except ScanLabError as err2:
-            return report_error(self, err2)
+    @staticmethod
+    def _busy(job):
+        return f"a {job['method'].name} reconstruction"
 
 
 def make_operator():

@@ -144,6 +144,74 @@ def test_second_long_job_is_refused(captured):
     assert common.running_job() is None
 
 
+def test_worker_job_modal_run_finishes_and_cancels(monkeypatch):
+    """The modal path of the reconstruct and merge operators (operators.common.WorkerJob),
+    driven as Blender's window would (a background Blender has no event loop): the job runs in
+    a worker thread while TIMER events report progress; it finishes on the main thread; Esc
+    cancels it, and the long-job claim is released either way."""
+    import threading
+    import types
+    from scanlab.core.errors import CancelledError
+    from scanlab.operators import common
+    monkeypatch.setattr(common, "bpy", types.SimpleNamespace(
+        app=types.SimpleNamespace(background=False)))
+    calls = []
+    wm = types.SimpleNamespace(event_timer_add=lambda *a, **k: "timer",
+                               event_timer_remove=lambda t: calls.append("timer removed"),
+                               progress_begin=lambda a, b: None,
+                               progress_update=lambda v: calls.append(v),
+                               progress_end=lambda: calls.append("progress end"),
+                               modal_handler_add=lambda op: None)
+    context = types.SimpleNamespace(window=object(), window_manager=wm, workspace=None)
+    release = threading.Event()
+
+    class Job(common.WorkerJob):
+        bl_idname = "scanlab.test_job"
+
+        def __init__(self):
+            self.reports = []
+
+        def report(self, kind, text):
+            self.reports.append((set(kind).pop(), text))
+
+        def _setup(self, context):
+            return {"n": 3}
+
+        def _run(self, job, progress=None, cancelled=None):
+            progress(0.5, "half")
+            while not release.is_set():
+                if cancelled():
+                    raise CancelledError("stopped")
+                release.wait(0.01)
+            return job["n"] * 2
+
+        def _finish(self, context, job, done, seconds):
+            self.reports.append(("INFO", f"done {done}"))
+            return {"FINISHED"}
+
+        _label = staticmethod(lambda job: "test job")
+        _busy = staticmethod(lambda job: "a test job")
+
+    timer = types.SimpleNamespace(type="TIMER")
+    op = Job()
+    assert op.invoke(context, None) == {"RUNNING_MODAL"}
+    assert common.running_job() == "a test job"
+    while op._job["fraction"] < 0.5:
+        release.wait(0.01)
+    assert op.modal(context, timer) == {"RUNNING_MODAL"} and 50 in calls
+    release.set()
+    op._thread.join()
+    assert op.modal(context, timer) == {"FINISHED"} and op.reports == [("INFO", "done 6")]
+    assert common.running_job() is None and "progress end" in calls
+
+    release.clear()
+    op = Job()
+    assert op.invoke(context, None) == {"RUNNING_MODAL"}
+    assert op.modal(context, types.SimpleNamespace(type="ESC")) == {"CANCELLED"}
+    assert op.reports == [("WARNING", "test job cancelled")] and not op._thread.is_alive()
+    assert common.running_job() is None
+
+
 def test_cancelled_capture_keeps_the_earlier_one(captured):
     """Esc during a capture with Overwrite on (the modal operator closes its step generator
     midway) leaves the earlier capture byte for byte and no partial folder beside it."""
