@@ -111,9 +111,8 @@ def _reachable(modules):
 
 #: Shipped modules that nothing shipped imports yet, with the reason they ship anyway.
 _NOT_YET_IMPORTED = {
-    "core.io.exif": "the EXIF reader of the photo import, being wired into core.io.exchange",
     "core.stereo.evaluate": "Middlebury scores (bad pixel rate), read by the tests; to be the one "
-                            "error image of the command line, the report and the tests",
+                            "error image of the command line's evaluate and the report",
 }
 
 
