@@ -165,6 +165,25 @@ def test_dp_on_tsukuba_and_cones_beats_ssd(tsukuba, cones):
     assert dp_c < _rate("ssd", cones, 64)
 
 
+@pytest.mark.parametrize("name", ["dp", "sgm"])
+def test_row_parallel_methods_give_the_same_result_on_one_and_two_threads(tsukuba, name):
+    """dp runs its scanlines and sgm its rows and passes on all cores (prange); the result
+    must not depend on the number of threads (bit for bit)."""
+    import numba
+    m = registry.get(name)
+    p = m.resolve({"check_rectified": False})
+    left, right = tsukuba["left"][100:180], tsukuba["right"][100:180]
+    n = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = m.pair(left, right, 0, 15, p)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = m.pair(left, right, 0, 15, p)
+    finally:
+        numba.set_num_threads(n)
+    np.testing.assert_array_equal(one, two)
+
+
 def test_dp_adirondack_crop_with_exposure_change(adirondack):
     # bad-2 on rows 150..349; measured 4.9 % (right.png) and 5.6 % (right_exposure.png)
     assert _rate("dp", adirondack, 64, t=2.0) < 0.055
