@@ -4,11 +4,16 @@ Michelangelo project (Levoy et al. 2000) end to end.
 1. initial alignment: the poses the caller gives (default identity: every scan in its own
    frame), and, per pair, a coarse global registration from features (:mod:`.register`,
    FPFH + RANSAC) so no manual alignment is needed;
-2. / 3. robust ICP of every pair that overlaps (:func:`.icp.icp`, point-to-plane, trimmed,
-   Tukey-weighted, boundary pairs rejected), pairs below ``min_overlap`` dropped;
+2. / 3. robust ICP of every pair (:func:`.register.align_pair`: point-to-point on the
+   voxel-downsampled clouds, then point-to-plane, trimmed, Tukey-weighted, boundary pairs
+   rejected); the best start is the one with the largest :func:`.register.tight_overlap`
+   (share of the smaller scan on the other's surface within three times their noise), pairs
+   below ``min_overlap`` dropped;
 4. global relaxation: the poses of a maximum-overlap spanning tree relaxed over every
    pair's virtual correspondences at once (:func:`.icp.relax_poses`), which spreads the
-   loop-closure error over all pairs;
+   loop-closure error over all pairs; a pair that disagrees with the tree by more than a
+   voxel, or with the relaxed poses by more than four times the median pair, is a wrong
+   pairwise alignment: it is rejected (the worst first) and the rest relaxed again;
 5. volumetric merge of the posed scans (:func:`.fuse.fuse`: TSDF or screened Poisson).
 
 Everything is in the first scan's frame. A scan that overlaps no scan connected to the first
