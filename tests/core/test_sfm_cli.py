@@ -135,3 +135,23 @@ def test_camera_paths_image_draws_both_paths_from_above():
     for row, col, colour in ((hi, lo, green), (hi, hi, green), (lo, lo, red), (lo, hi, red)):
         np.testing.assert_allclose(img[row, col], colour, atol=0.02)   # the dot's centre
     assert np.all(img[size // 2, size // 2] == 1.0)       # nothing drawn between the paths
+
+
+def test_an_image_not_placed_is_named_with_its_reason(frames, tmp_path, capsys):
+    """A photo of something else among the frames: left out, and said so by name, with why, in
+    the output and in metrics.json."""
+    import shutil
+    folder, cap = frames
+    mixed = tmp_path / "mixed"
+    shutil.copytree(folder, mixed)
+    write_png(str(mixed / "view_012.png"), np.random.default_rng(0).random((150, 200)))
+    out = str(tmp_path / "run")
+    assert cli.main(["sfm", str(mixed), "--out", out, "--focal-px", str(FOCAL_PX)]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.load(open(os.path.join(out, "metrics.json"), encoding="utf-8"))
+    missing = metrics["cameras"]["images_not_placed"]
+    assert [m["image"] for m in missing] == ["view_012.png"]
+    assert metrics["cameras"]["frames_placed"] == len(cap.frames) - 1
+    assert "reconstructed points" in missing[0]["reason"]
+    assert f"not placed: view_012.png: {missing[0]['reason']}" in printed
+    assert f"{len(cap.frames) - 1} of {len(cap.frames)} images placed" in printed
