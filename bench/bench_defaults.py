@@ -95,9 +95,10 @@ def run_one(obj, rig, method, folder):
         pass
     row = {"object": obj, "rig": rig, "method": method, "wall_s": round(wall, 1),
            "load": round(load, 1), "status": "ok" if proc.returncode == 0 else "failed",
-           "notes": " | ".join(line for line in text.splitlines()
-                               if line.startswith(("coverage:", "rig ", "warning:", "note:",
-                                                   "untrustworthy", "scanlab: error")))}
+           "notes": " | ".join(line.strip() for line in text.splitlines()
+                               if line.strip().startswith(("coverage:", "rig ", "warning:",
+                                                           "note:", "untrustworthy",
+                                                           "scanlab: error")))}
     row["_cpu_total"] = cpu
     metrics_path = os.path.join(out, "metrics.json")
     if os.path.exists(metrics_path):
