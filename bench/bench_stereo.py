@@ -158,6 +158,9 @@ def run_pairs(methods, pairs=PAIRS, repeats=3, out=sys.stdout):
         row["StereoSGBM+fill"] = _score(f, data, t) + (s + time.perf_counter() - t0,)
         d, s = _best(lambda: opencv_sgbm(data["left"], data["right"], nd, fast=True), repeats)
         row["StereoSGBM-3way"] = _score(d, data, t) + (s,)
+        t0 = time.perf_counter()
+        f = fill_occlusions(d, "background")
+        row["SGBM-3way+fill"] = _score(f, data, t) + (s + time.perf_counter() - t0,)
         for m in methods:
             try:
                 meth = registry.get(m)
