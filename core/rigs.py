@@ -282,3 +282,6 @@ register_needs("bundle_adjustment", "orbit", limit=(
 register_needs("example_based", "light_dome", limit=(
     "on the zoo's glossy blob example_based stays at 7.3 deg mean normal error (7.1 deg at "
     "320x240) against the 5 deg aimed at"))
+register_needs("helmholtz", "helmholtz", limit=(
+    "on the zoo's glossy blob helmholtz reached 42 deg mean normal error at the defaults "
+    "(160x120, 3 pairs), far from the 5 deg aimed at; metrics.json trust flags such a result"))
