@@ -101,9 +101,10 @@ def match_histogram(image, reference, bins=4096):
         # inverse CDF of the reference: strictly increasing support only
         cr = cdfs[1]
         keep = np.concatenate([[True], np.diff(cr) > 0])
+        crk, erk = cr[keep], er[keep]
+        start = np.clip(np.searchsorted(crk, cdfs[0], side="right") - 1, 0, len(crk) - 2)
         res = np.empty(a.shape, np.float32)
-        _map_histogram(np.ascontiguousarray(a), los[0], his[0], cdfs[0], cr[keep], er[keep],
-                       res)
+        _map_histogram(np.ascontiguousarray(a), los[0], his[0], cdfs[0], crk, erk, start, res)
         out[:, :, c] = res
     return np.ascontiguousarray(out[:, :, 0] if one else out)
 
@@ -121,22 +122,23 @@ def _histogram(v, edges):
     for y in range(v.shape[0]):
         for x in range(v.shape[1]):
             e = edges.dtype.type(v[y, x])
-            j = int(((e - first) / denom) * nb)
+            j = min(max(int(((e - first) / denom) * nb), 0), bins)
             if j == bins:
                 j -= 1
             if e < edges[j]:
                 j -= 1
             elif e >= edges[j + 1] and j != bins - 1:
                 j += 1
-            h[j] += 1
+            h[min(max(j, 0), bins - 1)] += 1     # values outside the edges: end bins
     return h
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _map_histogram(a, lo, hi, cdf, cr, er, out):
+def _map_histogram(a, lo, hi, cdf, cr, er, start, out):
     """out = interp(interp(a, uniform edges lo..hi, cdf), cr, er) (as np.interp: clamped at
-    both ends; the first lookup by arithmetic on the uniform edges, the second by bisection
-    in the increasing ``cr``)."""
+    both ends). The first lookup is arithmetic on the uniform edges; the second scans ``cr``
+    (increasing) from ``start[j]``, the last knot at or below cdf[j] of the pixel's bin j,
+    which is at most a few knots from the answer."""
     H, W = a.shape
     nb = cdf.shape[0] - 1
     step = (hi - lo) / nb
@@ -154,14 +156,10 @@ def _map_histogram(a, lo, hi, cdf, cr, er, out):
             elif q >= cr[n - 1]:
                 out[y, x] = er[n - 1]
             else:
-                i0 = 0
-                i1 = n - 1
-                while i1 - i0 > 1:             # cr[i0] <= q < cr[i1]
-                    m = (i0 + i1) // 2
-                    if cr[m] <= q:
-                        i0 = m
-                    else:
-                        i1 = m
+                i0 = start[j]
+                while cr[i0 + 1] <= q:          # cr[i0] <= q < cr[i0 + 1]
+                    i0 += 1
+                i1 = i0 + 1
                 out[y, x] = er[i0] + (q - cr[i0]) * (er[i1] - er[i0]) / (cr[i1] - cr[i0])
 
 
