@@ -1,5 +1,5 @@
-"""Node materials shared by assets, rigs and importers, and the capture-time ``material``
-override of the rigs that declare it."""
+"""Node materials shared by assets, rigs and importers (the results' colour, normal-map and
+texture materials), and the capture-time ``material`` override of the rigs that declare it."""
 
 import bpy
 
@@ -7,17 +7,100 @@ from ..core.errors import InputError
 from . import compat
 
 
-def node_material(name):
+def node_material(name, reuse=True):
     """``(material, created)``: the material ``name``, or a new one with an empty node tree.
 
-    Callers build the nodes only when ``created`` is True, so a scene keeps one copy."""
-    mat = bpy.data.materials.get(name)
+    Callers build the nodes only when ``created`` is True, so a scene keeps one copy.
+    ``reuse=False`` always makes a new one (Blender suffixes the name if it is taken), for
+    materials that show one result's images."""
+    mat = bpy.data.materials.get(name) if reuse else None
     if mat is not None:
         return mat, False
     mat = bpy.data.materials.new(name)
     compat.node_tree(mat).nodes.clear()
     return mat, True
 
+
+# --- the materials of imported results ---------------------------------------------------
+#: Point attribute holding a result's colours (read by :func:`color_material`).
+COLOR_ATTRIBUTE = "Col"
+#: UV map of imported meshes: pixel centres of the reference camera's image for normal maps,
+#: the ``s``, ``t`` attributes for textured meshes.
+UV_MAP = "UVMap"
+_MATERIAL = "ScanLab Result Color"
+
+
+def color_material(name=_MATERIAL):
+    """A material whose base colour is the ``Col`` attribute (geometry or instancer)."""
+    mat, created = node_material(name)
+    if not created:
+        return mat
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = 1.0
+    attr = nt.nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = "GEOMETRY"
+    attr.attribute_name = COLOR_ATTRIBUTE
+    nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", uv_map=None):
+    """A material: UV > Image Texture (normals, Non-Color) > Normal Map (``space``) > Diffuse
+    BSDF, whose colour is the albedo image (UV) or 0.8 grey.
+
+    ``space`` is ``OBJECT`` for the world-normal image on the relief mesh (its vertices are in
+    world coordinates, so object space is world space until it is moved, and moving it carries
+    the normals along), ``TANGENT`` for the tangent-space image on a plane or UV-mapped mesh.
+    The Diffuse BSDF makes a photometric-stereo result render as the dome saw the object.
+    ``uv_map`` names the UV map the images and tangents follow (default :data:`UV_MAP`).
+    """
+    uv_map = uv_map or UV_MAP
+    mat, _ = node_material(name, reuse=False)
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Roughness"].default_value = 0.0
+    uv = nt.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = uv_map
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = normal_image
+    tex.extension = "EXTEND"
+    nmap = nt.nodes.new("ShaderNodeNormalMap")
+    nmap.space = space
+    nmap.uv_map = uv_map
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], nmap.inputs["Color"])
+    nt.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    if albedo_image is not None:
+        alb = nt.nodes.new("ShaderNodeTexImage")
+        alb.image = albedo_image
+        alb.extension = "EXTEND"
+        nt.links.new(uv.outputs["UV"], alb.inputs["Vector"])
+        nt.links.new(alb.outputs["Color"], bsdf.inputs["Color"])
+    else:
+        bsdf.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def texture_material(name, image):
+    """A material: UV map > Image Texture (linear colour) > Principled BSDF base colour."""
+    mat, _ = node_material(name, reuse=False)
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = 1.0
+    uv = nt.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = UV_MAP  # the map _mesh_object makes from the s, t attributes
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return mat
 
 
 # --- the ``material`` override of a capture ---------------------------------------------------

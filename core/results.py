@@ -1,4 +1,4 @@
-"""Result types: what a method returns and what ``addon/importers.py`` turns into objects.
+"""Result types: what a method returns and what ``addon/importers/`` turns into objects.
 
 Each type saves itself: geometry as PLY, disparity / depth as PFM, images as EXR or PNG,
 voxel grids as NPZ (no pickle).
