@@ -450,7 +450,8 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     perr = _mean_by(pi, e, len(Xk))
     extras = {"metrics": {**reprojection_summary(e), **counts,
                           "affine_rms_px": arms, "frames_placed": int(placed.sum()),
-                          "points": int(len(Xk)), **_factorization_focal(K, known, ortho),
+                          "points": int(len(Xk)), **_factorization_focal(K, known, ortho,
+                                                 capture.rig_params.get("focal_source")),
                           "images_not_placed": _not_placed(cams, idx, tr, {})},
               **_track_extras(tr)}
     necker = None
@@ -463,13 +464,17 @@ def run_factorization(capture, params, progress=None, cancelled=None):
     return result
 
 
-def _factorization_focal(K, known, orthographic):
+def _factorization_focal(K, known, orthographic, source=None):
     """The focal-length entries of a factorization's metrics (it does not estimate f)."""
     if orthographic:
         return {}
-    return {"focal_px": float(K[0, 0]), "focal_px_start": float(K[0, 0]),
-            "focal_source": "given" if known else
-            "the start value (factorization does not estimate the focal length)"}
+    if not known:
+        how = "the start value: factorization does not estimate the focal length"
+    elif source == "exif":
+        how = "from EXIF, not refined by factorization"
+    else:
+        how = "given"
+    return {"focal_px": float(K[0, 0]), "focal_px_start": float(K[0, 0]), "focal_source": how}
 
 
 def _perspective_factorization(capture, cams, tr, K, known, progress, cancelled):
@@ -487,7 +492,8 @@ def _perspective_factorization(capture, cams, tr, K, known, progress, cancelled)
                                                    retriangulate=True)
     extras = {"metrics": {**reprojection_summary(e), **counts,
                           "frames_placed": int(len(idx)), "points": int(len(Xk)),
-                          **_factorization_focal(K, known, False),
+                          **_factorization_focal(K, known, False,
+                                                 capture.rig_params.get("focal_source")),
                           "images_not_placed": _not_placed(cams, idx, tr, reasons)},
               **_track_extras(tr)}
     result = _result(capture, [cams[i] for i in idx], Rs[idx], ts[idx], Xk,
