@@ -13,7 +13,7 @@ import bmesh
 import numpy as np
 
 from ..core.errors import InputError
-from .materials import node_material
+from .materials import node_material, shader_material
 
 #: The zoo: procedural objects unlike the demo, each probing one weakness of the methods
 #: (``scanlab scan knot ...``; the defaults bench runs every one). Name -> what it probes.
@@ -42,16 +42,12 @@ def _object_space_diffuse(name, build_color):
     Coordinate node's Object output, metres) and returns the colour output socket. An existing
     material of that name is reused as it is.
     """
-    mat, created = node_material(name)
+    mat, bsdf, created = shader_material(name, "ShaderNodeBsdfDiffuse", roughness=0.0)
     if not created:
         return mat
     nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Roughness"].default_value = 0.0
     coord = nt.nodes.new("ShaderNodeTexCoord")
     nt.links.new(build_color(nt, coord.outputs["Object"]), bsdf.inputs["Color"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat
 
 

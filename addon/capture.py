@@ -26,6 +26,7 @@ from ..core.io.atomic import remove_scratch_folder, scratch_folder
 from ..core.progress import check_cancelled, report
 from . import compat, preferences, rigs
 from .convert import camera_from_blender, light_to_dict
+from .scene import evaluated_triangles
 from .signals import deferred
 
 #: Points sampled on the true surface for accuracy / completeness metrics.
@@ -241,22 +242,7 @@ def surface_samples(obj, n=SURFACE_POINTS, seed=0):
         World unit normal of the triangle each point lies on (the metrics measure distances
         to the surface through them, not only to the nearest sample).
     """
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(depsgraph)
-    me = ev.to_mesh()
-    try:
-        nv = len(me.vertices)
-        if nv == 0:
-            raise InputError(f"object {obj.name!r} has no vertices")
-        co = np.empty(nv * 3, np.float32)
-        me.vertices.foreach_get("co", co)
-        co = co.reshape(-1, 3).astype(np.float64)
-        me.calc_loop_triangles()
-        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
-        me.loop_triangles.foreach_get("vertices", tri)
-        tri = tri.reshape(-1, 3)
-    finally:
-        ev.to_mesh_clear()
+    co, tri = evaluated_triangles(obj)
     M = np.array(obj.matrix_world, dtype=np.float64)
     co = co @ M[:3, :3].T + M[:3, 3]
     bounds = (co.min(axis=0), co.max(axis=0))

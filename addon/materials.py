@@ -21,6 +21,22 @@ def node_material(name, reuse=True):
     return mat, True
 
 
+def shader_material(name, shader, roughness=None, reuse=True):
+    """``(material, shader_node, created)``: :func:`node_material` with a new ``shader`` node
+    (a node type such as ``ShaderNodeBsdfDiffuse``) on the output's Surface, its Roughness set
+    when given; ``shader_node`` is None when an existing material is returned as it is."""
+    mat, created = node_material(name, reuse)
+    if not created:
+        return mat, None, False
+    nt = mat.node_tree
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    node = nt.nodes.new(shader)
+    if roughness is not None:
+        node.inputs["Roughness"].default_value = roughness
+    nt.links.new(node.outputs["BSDF"], out.inputs["Surface"])
+    return mat, node, True
+
+
 # --- the materials of imported results ---------------------------------------------------
 #: Point attribute holding a result's colours (read by :func:`color_material`).
 COLOR_ATTRIBUTE = "Col"
@@ -32,18 +48,14 @@ _MATERIAL = "ScanLab Result Color"
 
 def color_material(name=_MATERIAL):
     """A material whose base colour is the ``Col`` attribute (geometry or instancer)."""
-    mat, created = node_material(name)
+    mat, bsdf, created = shader_material(name, "ShaderNodeBsdfPrincipled", roughness=1.0)
     if not created:
         return mat
     nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.inputs["Roughness"].default_value = 1.0
     attr = nt.nodes.new("ShaderNodeAttribute")
     attr.attribute_type = "GEOMETRY"
     attr.attribute_name = COLOR_ATTRIBUTE
     nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat
 
 
@@ -58,11 +70,8 @@ def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", u
     ``uv_map`` names the UV map the images and tangents follow (default :data:`UV_MAP`).
     """
     uv_map = uv_map or UV_MAP
-    mat, _ = node_material(name, reuse=False)
+    mat, bsdf, _ = shader_material(name, "ShaderNodeBsdfDiffuse", roughness=0.0, reuse=False)
     nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    bsdf.inputs["Roughness"].default_value = 0.0
     uv = nt.nodes.new("ShaderNodeUVMap")
     uv.uv_map = uv_map
     tex = nt.nodes.new("ShaderNodeTexImage")
@@ -82,24 +91,19 @@ def normal_map_material(name, normal_image, albedo_image=None, space="OBJECT", u
         nt.links.new(alb.outputs["Color"], bsdf.inputs["Color"])
     else:
         bsdf.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat
 
 
 def texture_material(name, image):
     """A material: UV map > Image Texture (linear colour) > Principled BSDF base colour."""
-    mat, _ = node_material(name, reuse=False)
+    mat, bsdf, _ = shader_material(name, "ShaderNodeBsdfPrincipled", roughness=1.0, reuse=False)
     nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.inputs["Roughness"].default_value = 1.0
     uv = nt.nodes.new("ShaderNodeUVMap")
     uv.uv_map = UV_MAP  # the map _mesh_object makes from the s, t attributes
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = image
     nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
     nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat
 
 

@@ -120,6 +120,7 @@ def _grid_memory(layout, context, method, s):
         layout.label(text="Over the memory limit: lower the resolution")
 
 
+# The panels share the Panel shape (labels, a draw of scene.scanlab); what they draw differs.
 class SCANLAB_PT_capture(_Panel, bpy.types.Panel):
     bl_label = "Capture"
     bl_parent_id = "SCANLAB_PT_main"

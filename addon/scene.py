@@ -129,6 +129,40 @@ def load_object(spec, object_name=None):
     return obj
 
 
+def evaluated_triangles(obj, what=None):
+    """The evaluated mesh of ``obj`` (with its modifiers, as the capture renders and samples
+    it), in object coordinates.
+
+    Returns
+    -------
+    vertices : (N, 3) float64
+    triangles : (M, 3) int32
+        Vertex indices of the loop triangles.
+
+    Raises
+    ------
+    InputError
+        The mesh has no vertices (``what``, when given, starts the message).
+    RuntimeError
+        ``obj`` has no mesh to evaluate (from ``Object.to_mesh``).
+    """
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(depsgraph)
+    me = ev.to_mesh()
+    try:
+        n = len(me.vertices)
+        if n == 0:
+            raise InputError(f"{what + ': ' if what else ''}object {obj.name!r} has no vertices")
+        co = np.empty(n * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        me.calc_loop_triangles()
+        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
+        me.loop_triangles.foreach_get("vertices", tri)
+    finally:
+        ev.to_mesh_clear()
+    return co.reshape(-1, 3).astype(np.float64), tri.reshape(-1, 3)
+
+
 def check_geometry(obj, what):
     """Refuse a mesh object a capture cannot use: no vertices, NaN or infinite coordinates
     (the bounds would be NaN), or no triangle of positive area (nothing to render or sample).
@@ -138,25 +172,10 @@ def check_geometry(obj, what):
     InputError
         Naming ``what`` (the file or object) and the defect.
     """
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(depsgraph)  # with its modifiers, as the capture samples it
     try:
-        me = ev.to_mesh()
+        co, tri = evaluated_triangles(obj, what)
     except RuntimeError:
         return  # not something with a surface to check here; the capture reports it
-    try:
-        n = len(me.vertices)
-        if n == 0:
-            raise InputError(f"{what}: object {obj.name!r} has no vertices")
-        co = np.empty(n * 3, np.float32)
-        me.vertices.foreach_get("co", co)
-        me.calc_loop_triangles()
-        tri = np.empty(len(me.loop_triangles) * 3, np.int32)
-        me.loop_triangles.foreach_get("vertices", tri)
-    finally:
-        ev.to_mesh_clear()
-    co = co.reshape(-1, 3).astype(np.float64)
-    tri = tri.reshape(-1, 3)
     M = np.array(obj.matrix_world, dtype=np.float64)
     bad = int((~np.isfinite(co).all(axis=1)).sum())
     if bad:

@@ -13,8 +13,8 @@ import bpy
 from ..addon import capture as cap_mod, preferences, rigs
 from ..core import registry
 from ..core.errors import CancelledError, ScanLabError
-from .common import (abspath, claim_long_job, refused_while_busy, release_long_job,
-                     report_error, status)
+from .common import (abspath, claim_long_job, end_modal, refused_while_busy, release_long_job,
+                     report_error, start_modal, status)
 
 
 class SCANLAB_OT_capture(bpy.types.Operator):
@@ -87,20 +87,10 @@ class SCANLAB_OT_capture(bpy.types.Operator):
                 raise
         except ScanLabError as err:
             return report_error(self, err)
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.05, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context, 0.05)
 
     def _finish(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        status(context, None)
-        release_long_job()
+        end_modal(self, context)
 
     def cancel(self, context):
         """Blender ends the modal run (file load, window closed): stop as Esc would."""

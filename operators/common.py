@@ -76,6 +76,28 @@ def refused_while_busy(op):
     return True
 
 
+def start_modal(op, context, interval):
+    """Run ``op`` modally: a window timer every ``interval`` seconds (``op._timer``), the
+    progress bar, the modal handler; returns {'RUNNING_MODAL'} for ``invoke``."""
+    wm = context.window_manager
+    op._timer = wm.event_timer_add(interval, window=context.window)
+    wm.progress_begin(0, 100)
+    wm.modal_handler_add(op)
+    return {"RUNNING_MODAL"}
+
+
+def end_modal(op, context):
+    """Undo :func:`start_modal` (the timer once), clear the status bar and release the long
+    job :func:`claim_long_job` took."""
+    wm = context.window_manager
+    if op._timer is not None:
+        wm.event_timer_remove(op._timer)
+        op._timer = None
+    wm.progress_end()
+    status(context, None)
+    release_long_job()
+
+
 def release_long_job():
     """End the running long job (every exit path of a modal operator calls this)."""
     _long_job["name"] = None
@@ -95,6 +117,8 @@ class WorkerJob:
     - ``_label(job) -> str`` (status bar and messages) and ``_busy(job) -> str`` (what another
       long job is told is running).
     """
+
+    _timer = None
 
     def _run_context(self, context):
         """The context manager the blocking run is wrapped in (default: none)."""
@@ -142,18 +166,10 @@ class WorkerJob:
         self._thread = threading.Thread(target=work, name=f"{self.bl_idname}-worker",
                                         daemon=True)
         self._thread.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context, 0.1)
 
     def _end(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        status(context, None)
-        release_long_job()
+        end_modal(self, context)
 
     def cancel(self, context):
         """Blender ends the modal run (file load, window closed): stop as Esc would."""

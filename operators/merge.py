@@ -51,6 +51,7 @@ class SCANLAB_OT_align_merge(WorkerJob, bpy.types.Operator):
     bl_label = "Align and Merge"
     bl_options = {"REGISTER", "UNDO"}
 
+    # like the panel's ``fuse`` (addon/properties.py) but without NONE: merging needs a mesh
     method: bpy.props.EnumProperty(
         name="Merge", default="TSDF",
         items=(("TSDF", "TSDF", "volumetric (signed-distance) fusion of the oriented points"),

@@ -64,6 +64,7 @@ class SCANLAB_OT_add_rig(bpy.types.Operator):
         return {"FINISHED"}
 
 
+# update_rig and remove_rig share Blender's Operator shape; only the call on the rig differs.
 class SCANLAB_OT_update_rig(bpy.types.Operator):
     """Rebuild the rig's cameras and lights from its (edited) settings"""
 

@@ -5,8 +5,7 @@ import os
 import bpy
 import numpy as np
 
-from ...core.errors import InputError
-from .objects import RESULTS_COLLECTION, _object, results_collection
+from .objects import RESULTS_COLLECTION, _object, results_collection, vertex_mesh
 from .points import import_points
 
 
@@ -51,12 +50,7 @@ def import_polyline(points, name, collection=RESULTS_COLLECTION, parent=None):
     points : (N, 3) float
         World coordinates (metres), in path order.
     """
-    v = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-    if not np.all(np.isfinite(v)):
-        raise InputError(f"{name}: path points contain NaN or inf")
-    me = bpy.data.meshes.new(name)
-    me.vertices.add(len(v))
-    me.vertices.foreach_set("co", v.ravel())
+    me, v = vertex_mesh(name, points, "path points")
     if len(v) > 1:
         me.edges.add(len(v) - 1)
         idx = np.arange(len(v), dtype=np.int32)

@@ -35,6 +35,19 @@ def _rgba(colors, n):
     return out
 
 
+def vertex_mesh(name, points, what="vertices"):
+    """``(mesh, points)``: a new ``bpy.types.Mesh`` holding only the vertices ``points``
+    ((N, 3) float, metres, checked finite: ``what`` names them in the error) and the points
+    as an (N, 3) float32 array."""
+    v = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{name}: {what} contain NaN or inf")
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(len(v))
+    me.vertices.foreach_set("co", v.ravel())
+    return me, v
+
+
 def mesh_from_arrays(name, vertices, faces=None, colors=None, normals=None):
     """A new ``bpy.types.Mesh`` from arrays.
 
@@ -48,12 +61,7 @@ def mesh_from_arrays(name, vertices, faces=None, colors=None, normals=None):
     normals : (N, 3) float, optional
         Stored as the FLOAT_VECTOR point attribute ``scanlab_normal``.
     """
-    v = np.asarray(vertices, dtype=np.float32).reshape(-1, 3)
-    if not np.all(np.isfinite(v)):
-        raise InputError(f"{name}: vertices contain NaN or inf")
-    me = bpy.data.meshes.new(name)
-    me.vertices.add(len(v))
-    me.vertices.foreach_set("co", v.ravel())
+    me, v = vertex_mesh(name, vertices)
     if faces is not None and len(faces):
         f = np.asarray(faces, dtype=np.int32).reshape(-1, 3)
         if f.min() < 0 or f.max() >= len(v):

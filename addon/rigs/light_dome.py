@@ -38,7 +38,7 @@ from mathutils import Matrix
 from . import (DERIVED_PROP, INDEX_PROP, NAME_PROP, SENSOR_MM, look_matrix, new_camera,
                new_light, rig_cameras, rig_lights, rig_target, target_bounds, target_points)
 from ...core.errors import InputError
-from ..materials import apply_material_override, node_material
+from ..materials import apply_material_override, shader_material
 from ...core.photometric.lights import dome_directions
 from ..convert import fov_half_angles
 
@@ -87,20 +87,13 @@ def _sphere_points(centres, r, n=64):
 
 
 def _material(name, kind):
-    mat, created = node_material(name)
-    if not created:
-        return mat
-    nt = mat.node_tree
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    if kind == "chrome":
-        bsdf = nt.nodes.new("ShaderNodeBsdfGlossy")
-        bsdf.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        bsdf.inputs["Roughness"].default_value = CHROME_ROUGHNESS
-    else:
-        bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        bsdf.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1.0)
-        bsdf.inputs["Roughness"].default_value = 0.0
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    chrome = kind == "chrome"
+    mat, bsdf, created = shader_material(
+        name, "ShaderNodeBsdfGlossy" if chrome else "ShaderNodeBsdfDiffuse",
+        roughness=CHROME_ROUGHNESS if chrome else 0.0)
+    if created:
+        grey = 1.0 if chrome else 0.8
+        bsdf.inputs["Color"].default_value = (grey, grey, grey, 1.0)
     return mat
 
 
