@@ -171,6 +171,7 @@ def _render(scene, path):
 
 
 # --- render set-up ----------------------------------------------------------------------------
+# One state.set per setting (same shape as the fault patches of tests/core/test_fs_faults.py only).
 def _setup_common(scene, state, settings):
     r, cy = scene.render, scene.cycles
     state.set(r, "engine", "CYCLES")
