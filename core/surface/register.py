@@ -263,7 +263,7 @@ class CoarseAlignment:
     rmse : float
         NaN (the fine ICP of :func:`align_pair` gives the RMSE).
     source : str
-        Which start won: ``"initial"`` or ``"features"``.
+        Which start won: ``"initial"``, ``"features"`` or ``"search"``.
     matches : int
         Feature matches RANSAC scored; ``inliers`` of the best hypothesis.
     """
@@ -362,8 +362,7 @@ def tight_overlap(src, tgt, T, max_angle_deg=30.0):
 
 
 def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0,
-                 method="point_to_plane",
-                 trim=0.9, cancelled=None):
+                 method="point_to_plane", trim=0.9, search=True, cancelled=None):
     """Align prepared scan ``src`` onto ``tgt`` without (or despite) an initial alignment.
 
     Parameters
@@ -377,6 +376,8 @@ def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0,
         RANSAC hypotheses drawn.
     candidates : int
         Best RANSAC hypotheses refined by ICP.
+    search : bool
+        Also a local search over rotations with ICP (:func:`_rotation_search`).
 
     Returns
     -------
@@ -407,6 +408,8 @@ def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0,
             # a feature start is already within a voxel or two: point-to-plane is quick there
             starts.append(("features", _refine_coarse(src, tgt, T, method, trim, cancelled),
                            int(row[0])))
+    if search:
+        starts += _rotation_search(src, tgt, init, trim, cancelled)
     chosen = None
     for name, T, score in starts:
         check_cancelled(cancelled)
@@ -414,6 +417,50 @@ def coarse_align(src, tgt, init=None, iterations=50000, candidates=4, seed=0,
         if chosen is None or ov > chosen.overlap + 1e-9:
             chosen = CoarseAlignment(T, ov, float("nan"), name, len(sel), score)
     return chosen
+
+
+def search_rotations(angles_deg=(30.0, 60.0)):
+    """(3, 3) rotations of a local search about the identity: the identity, and each angle
+    about the 6 axis and 8 diagonal directions (29 rotations by default)."""
+    from ._common import rodrigues
+    axes = [np.array(a, np.float64) for a in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0),
+                                              (0, 0, 1), (0, 0, -1))]
+    axes += [np.array([x, y, z], np.float64) / np.sqrt(3.0)
+             for x in (1, -1) for y in (1, -1) for z in (1, -1)]
+    return [np.eye(3)] + [rodrigues(np.radians(a) * ax) for a in angles_deg for ax in axes]
+
+
+def _rotation_search(src, tgt, init, trim, cancelled, screen_iterations=8, keep=2,
+                     sample=400):
+    """Starts from the given alignment turned by each of :func:`search_rotations` about the
+    source's centre, which is put on the target's: a few point-to-point iterations each on
+    ``sample`` downsampled points, the ``keep`` best by :func:`tight_overlap` refined fully.
+
+    Where features are ambiguous (a tube, whose patches all look alike) and the scans are
+    further apart than ICP's basin (tens of degrees, a fifth of the diagonal), this finds
+    the pose the features miss."""
+    from .icp import icp
+    pts = src["points"]
+    if len(pts) > sample:
+        pts = pts[np.random.default_rng(0).choice(len(pts), sample, replace=False)]
+    c_src = transform_points(init, src["points"]).mean(axis=0)
+    c_tgt = tgt["points"].mean(axis=0)
+    screened = []
+    for R in search_rotations():
+        check_cancelled(cancelled)
+        turn = np.eye(4)
+        turn[:3, :3] = R
+        turn[:3, 3] = c_tgt - R @ c_src
+        try:
+            T = icp(pts, tgt["points"], init=turn @ init, target_normals=tgt["normals"],
+                    method="point_to_point", trim=trim, levels=1,
+                    max_iterations=screen_iterations, cancelled=cancelled).transform
+        except InputError:
+            continue
+        screened.append((tight_overlap(src, tgt, T), T))
+    screened.sort(key=lambda x: -x[0])
+    return [("search", _refine_coarse(src, tgt, T, "point_to_point", trim, cancelled), 0)
+            for _, T in screened[:keep]]
 
 
 def _refine_coarse(src, tgt, T, method, trim, cancelled):
@@ -441,7 +488,7 @@ class PairAlignment:
     overlap : float
         :func:`tight_overlap` at the final pose.
     start : str
-        ``"initial"`` or ``"features"``.
+        ``"initial"``, ``"features"`` or ``"search"``.
     inliers : (M,) int64
         Source points paired at the end.
     """

@@ -12,7 +12,7 @@ from scanlab.core.io.ply import read_ply, write_ply
 from scanlab.core.metrics import accuracy_completeness
 from scanlab.core.surface._common import diagonal, rigid, rodrigues, rotation_angle_deg, transform_points
 from scanlab.core.surface.merge import fuse_posed, merge_files, merge_scans, resolve_params
-from ..scenes.surface import bumpy_object, partial_scans
+from ..scenes.surface import bumpy_object, knot_points, partial_scans
 
 
 def _unknown_poses(scans, diag, deg=30.0, frac=0.2, seed=0):
@@ -64,6 +64,29 @@ def test_merge_matches_the_scans_fused_at_their_true_poses(merged):
         # measured 0.015-0.046 deg, 1.5e-5 ... 1.6e-4 of the diagonal
         assert rotation_angle_deg(E[:3, :3]) < 0.1
         assert np.linalg.norm(E[:3, 3]) < 5e-4 * diag
+
+
+def test_merge_a_knotted_tube():
+    # a thin tube: its patches all look alike to the features, and 30 deg / 20 % is beyond
+    # ICP's basin on it; the local rotation search finds the poses
+    pts, nrm = knot_points(60000)
+    surface, surface_normals = knot_points(200000, seed=5)
+    diag = diagonal(pts)
+    scans = partial_scans(pts, nrm, _ring(6), diag / 150, noise=3e-4 * diag, seed=1)
+    points, normals, truth = _unknown_poses(scans, diag)
+    mesh, reg = merge_scans(points, normals)
+    assert reg.unmatched == []
+    for k, P in enumerate(reg.poses):
+        E = np.linalg.inv(truth[k]) @ P
+        # measured 0.004-0.016 deg, up to 6.7e-5 of the diagonal
+        assert rotation_angle_deg(E[:3, :3]) < 0.1
+        assert np.linalg.norm(E[:3, 3]) < 5e-4 * diag
+    got = accuracy_completeness(mesh.vertices, surface, diag, surface_normals=surface_normals)
+    ref = accuracy_completeness(fuse_posed(points, normals, truth).vertices, surface, diag,
+                                surface_normals=surface_normals)
+    # measured 0.0516 % / 99.99 % against 0.0567 % / 99.99 % at the true poses
+    assert got["accuracy_rel"] <= 1.2 * ref["accuracy_rel"]
+    assert got["completeness"] >= ref["completeness"] / 1.2
 
 
 def test_relaxation_lowers_the_loop_closure_error(merged):
