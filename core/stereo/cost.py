@@ -43,6 +43,8 @@ _KIND = {"ssd": 0, "sad": 1, "ncc": 2, "census": 3, "ad_census": 4}
 
 #: fast-math flags of the inner loops (no NaN / inf in costs; lets LLVM vectorise min and sums)
 _FM = {"nnan", "nsz", "arcp", "contract", "afn", "reassoc"}
+#: the same without reassociation, for the running sums (whose rounding then follows the code)
+_FM_STEP = _FM - {"reassoc"}
 
 #: Variance floor per sample of the NCC windows ((1/255)^2: 8-bit quantisation noise).
 _NCC_NOISE = np.float32((1.0 / 255) ** 2)
@@ -150,6 +152,29 @@ def _update_col(kind, Lp, Rv, CL, CRv, ya, yb, x, base, D, lam_ad, lam_c, e, f, 
         cs[k] += e[k] - f[k]
 
 
+@njit(cache=True, nogil=True, fastmath=_FM_STEP)
+def _fused_step(kind, la, lb, ra, rb, ca, cb, acc, fin, inv_n):
+    """Gray SSD / SAD: column update (row ``la`` / ``ra`` entering, ``lb`` / ``rb`` leaving),
+    running row sum and window cost ``fin`` in one pass over the labels."""
+    D = fin.shape[0]
+    if kind == 0:
+        for k in range(D):
+            t1 = la - ra[k]
+            t2 = lb - rb[k]
+            c = ca[k] + (t1 * t1 - t2 * t2)
+            ca[k] = c
+            s = acc[k] + (c - cb[k])
+            acc[k] = s
+            fin[k] = max(s * inv_n, np.float32(0.0))
+    else:
+        for k in range(D):
+            c = ca[k] + (abs(la - ra[k]) - abs(lb - rb[k]))
+            ca[k] = c
+            s = acc[k] + (c - cb[k])
+            acc[k] = s
+            fin[k] = max(s * inv_n, np.float32(0.0))
+
+
 @njit(cache=True, nogil=True, fastmath=_FM)
 def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam_c, ys, ye,
            to_volume, vol, y0, subpixel, want_right, want_uniq, disp, cost, disp_r, uniq):
@@ -172,6 +197,7 @@ def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam
     n = (2 * r + 1) * (2 * r + 1)
     inv_n = np.float32(1.0 / n)
     m = np.float32(n * C)
+    fused = kind <= 1 and C == 1 and not to_volume
     for yy in range(ys - r, ys + r + 1):
         yc = _clampi(yy, H)
         for x in range(W):
@@ -196,17 +222,34 @@ def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam
                 disp_r[y, x] = np.nan
         for x in range(W):
             a = x + r
-            if a < W:
-                if upd:
-                    _update_col(kind, Lp, Rv, CL, CRv, ya, yb, a, off - a, D, lam_ad, lam_c, e,
-                                f, colsum)
-            else:
-                a = W - 1
             b = _clampi(x - r - 1, W)
-            ca = colsum[a]
-            cb = colsum[b]
-            for k in range(D):
-                acc[k] += ca[k] - cb[k]
+            if fused and upd and a < W:
+                # gray SSD / SAD, winner on the fly: column update, row sum and the window
+                # cost in one pass over the labels (the same operations, in the same order,
+                # as _update_col and the two loops below)
+                base = off - a
+                la = Lp[0, ya, a]
+                lb = Lp[0, yb, a]
+                ra = Rv[0, ya, base:base + D]
+                rb = Rv[0, yb, base:base + D]
+                ca = colsum[a]
+                cb = colsum[b]
+                _fused_step(kind, la, lb, ra, rb, ca, cb, acc, fin, inv_n)
+            else:
+                if a < W:
+                    if upd:
+                        _update_col(kind, Lp, Rv, CL, CRv, ya, yb, a, off - a, D, lam_ad,
+                                    lam_c, e, f, colsum)
+                else:
+                    a = W - 1
+                ca = colsum[a]
+                cb = colsum[b]
+                for k in range(D):
+                    acc[k] += ca[k] - cb[k]
+                if kind != 2:
+                    for k in range(D):
+                        # running sums may drift a hair below zero; costs are >= 0
+                        fin[k] = max(acc[k] * inv_n, np.float32(0.0))
             if kind == 2:
                 sl = SL[y, x]
                 # a noise floor on the variances (image noise of ~1/255 per sample) keeps
@@ -220,10 +263,6 @@ def _strip(kind, Lp, Rv, CL, CRv, SL, SL2, SRv, SR2v, dmin, D, P, r, lam_ad, lam
                     vr = max(sr2[k] - sr * sr / m, np.float32(0.0)) + m * _NCC_NOISE
                     rho = (acc[k] - sl * sr / m) / np.sqrt(vl * vr)
                     fin[k] = np.float32(1.0) - min(np.float32(1.0), max(np.float32(-1.0), rho))
-            else:
-                for k in range(D):
-                    # running sums may drift a hair below zero; costs are >= 0
-                    fin[k] = max(acc[k] * inv_n, np.float32(0.0))
             if to_volume:
                 out = vol[y - y0, x]
                 for k in range(D):
