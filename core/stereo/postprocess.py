@@ -224,6 +224,8 @@ def fill_occlusions(disp, mode="background"):
     if mode not in ("background", "nearest"):
         raise InputError(f"fill mode must be 'background' or 'nearest', got {mode!r}")
     d = np.ascontiguousarray(disp, dtype=np.float32)
+    if np.isfinite(d).all():        # nothing to fill (e.g. no left-right check): one copy
+        return d.copy()
     out = np.empty_like(d)
     _fill(d, 0 if mode == "background" else 1, out)
     return out

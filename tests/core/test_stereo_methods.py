@@ -119,6 +119,10 @@ def test_lr_check_fill_median_subpixel_dsi(tmp_path):
     row = np.array([[np.nan, 3, np.nan, np.nan, 9, np.nan]], np.float32)
     np.testing.assert_array_equal(fill_occlusions(row), [[3, 3, 3, 3, 9, 9]])
     np.testing.assert_array_equal(fill_occlusions(row, "nearest"), [[3, 3, 3, 9, 9, 9]])
+    full = np.array([[1, 2, 3]], np.float32)     # nothing to fill: an equal copy
+    filled = fill_occlusions(full)
+    np.testing.assert_array_equal(filled, full)
+    assert filled is not full
     spike = np.full((5, 5), 2.0, np.float32)
     spike[2, 2] = 40
     assert median_filter(spike, 3)[2, 2] == 2.0
