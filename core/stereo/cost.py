@@ -43,8 +43,6 @@ _KIND = {"ssd": 0, "sad": 1, "ncc": 2, "census": 3, "ad_census": 4}
 
 #: fast-math flags of the inner loops (no NaN / inf in costs; lets LLVM vectorise min and sums)
 _FM = {"nnan", "nsz", "arcp", "contract", "afn", "reassoc"}
-#: the same without reassociation, for the running sums (whose rounding then follows the code)
-_FM_STEP = _FM - {"reassoc"}
 
 #: Variance floor per sample of the NCC windows ((1/255)^2: 8-bit quantisation noise).
 _NCC_NOISE = np.float32((1.0 / 255) ** 2)
@@ -152,7 +150,7 @@ def _update_col(kind, Lp, Rv, CL, CRv, ya, yb, x, base, D, lam_ad, lam_c, e, f, 
         cs[k] += e[k] - f[k]
 
 
-@njit(cache=True, nogil=True, fastmath=_FM_STEP)
+@njit(cache=True, nogil=True, fastmath=_FM, inline="always")
 def _fused_step(kind, la, lb, ra, rb, ca, cb, acc, fin, inv_n):
     """Gray SSD / SAD: column update (row ``la`` / ``ra`` entering, ``lb`` / ``rb`` leaving),
     running row sum and window cost ``fin`` in one pass over the labels."""
