@@ -59,15 +59,22 @@ def check_allocation(what, shape, itemsize, hint=""):
     return need
 
 
-#: Working memory a run needs per pixel of its largest image besides the images themselves
-#: (rectified copies, grey and gradient images, per-pixel costs, the result and its masks):
-#: 16 float32 arrays. A floor: the method's volumes are checked on top (check_allocation).
+#: Working memory per pixel of a run's largest image besides the images themselves, for
+#: methods without a figure of their own (rectified copies, grey and gradient images, per-pixel
+#: costs, the result and its masks): 16 float32 arrays.
 RUN_BYTES_PER_PIXEL = 64
 
+#: What every run allocates whatever its size (numba's thread workspaces, allocator arenas):
+#: measured 3.6-7.3 MB above the post-import baseline on the smallest stereo runs.
+RUN_FIXED_BYTES = 8 * 1024 ** 2
 
-def check_run(what, image_shapes, channels=3):
-    """Refuse a run whose images and per-pixel working memory already exceed the limit, before
-    any work starts (the method's own volume checks follow).
+
+def check_run(what, image_shapes, channels=3, work=None, hint="use smaller images"):
+    """Refuse a run whose estimated peak memory exceeds the limit, before any work starts.
+
+    The estimate is an upper bound on the run's peak above its baseline: the images (float32)
+    plus the method's working memory (``work``; default :data:`RUN_BYTES_PER_PIXEL` per pixel
+    of the largest image) plus :data:`RUN_FIXED_BYTES`.
 
     Parameters
     ----------
@@ -77,6 +84,11 @@ def check_run(what, image_shapes, channels=3):
         Every image the run reads (all frames), in pixels.
     channels : int
         Channels per image as decoded (float32).
+    work : list of (str, int), optional
+        The method's working memory as (what, bytes) parts, e.g. ``[("cost volume
+        (480, 640, 64)", 157286400), ("per-pixel arrays", 19660800)]``.
+    hint : str
+        How to reduce the estimate (shown in the message).
 
     Returns
     -------
@@ -85,13 +97,17 @@ def check_run(what, image_shapes, channels=3):
     """
     shapes = [(int(h), int(w)) for h, w in image_shapes]
     images = sum(h * w for h, w in shapes) * int(channels) * 4
-    work = max((h * w for h, w in shapes), default=0) * RUN_BYTES_PER_PIXEL
-    need, limit = images + work, limit_bytes()
+    if work is None:
+        work = [("working arrays",
+                 max((h * w for h, w in shapes), default=0) * RUN_BYTES_PER_PIXEL)]
+    parts = [(f"{len(shapes)} image(s)", images)] + [(n, int(b)) for n, b in work]
+    parts.append(("fixed", RUN_FIXED_BYTES))
+    need, limit = sum(b for _, b in parts), limit_bytes()
     if need > limit:
+        detail = ", ".join(f"{n} {_megabytes(b)}" for n, b in parts)
         raise MemoryLimitError(
-            f"{what} needs at least {_megabytes(need)} ({len(shapes)} image(s) "
-            f"{_megabytes(images)}, working arrays {_megabytes(work)}), over the limit of "
-            f"{_megabytes(limit)}; use smaller images (or raise SCANLAB_MEMORY_LIMIT_MB)")
+            f"{what} needs up to {_megabytes(need)} ({detail}), over the limit of "
+            f"{_megabytes(limit)}; {hint} (or raise SCANLAB_MEMORY_LIMIT_MB)")
     return need
 
 

@@ -70,8 +70,6 @@ def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progres
         pairs = ", ".join(x.name for x in registry.methods() if x.pair is not None)
         raise RegistryError(f"method {method!r} is not a two-view stereo method; use one of {pairs}")
     left, right = _as_image(left, "left image"), _as_image(right, "right image")
-    memory.check_run(f"stereo {method}", [left.shape[:2], right.shape[:2]],
-                     left.shape[2] if left.ndim == 3 else 1)
     for name, v in (("min_disparity", min_disparity), ("max_disparity", max_disparity)):
         try:
             ok = not isinstance(v, (bool, str)) and float(v).is_integer()
@@ -80,6 +78,12 @@ def stereo(left, right, method="ssd", max_disparity=64, min_disparity=0, progres
         if not ok:
             raise InputError(f"{name} must be an integer number of pixels, got {v!r:.40}")
     values = m.resolve(_mapping(params, "stereo parameters"))
+    from ..core.stereo.pipeline import pair_memory
+    memory.check_run(f"stereo {method}", [left.shape[:2], right.shape[:2]],
+                     left.shape[2] if left.ndim == 3 else 1,
+                     pair_memory(m.name, values, left.shape[0], left.shape[1],
+                                 int(min_disparity), int(max_disparity)),
+                     "use smaller images or a narrower disparity range")
     disp = m.pair(left, right, int(min_disparity), int(max_disparity), values,
                   progress=progress, cancelled=cancelled)
     return np.asarray(disp, dtype=np.float32)
@@ -281,7 +285,7 @@ def reconstruct(capture_dir, method="ssd", out=None, params=None, overwrite=Fals
     m = registry.get(method)
     m.check_rig(cap.rig)
     values = m.resolve(_mapping(params, "params"))
-    _check_run_memory(cap, f"{m.name} on {capture_dir}")
+    _check_run_memory(cap, f"{m.name} on {capture_dir}", m, values)
     fuse_params = _mapping(fuse_params, "fuse_params")
     from .fused_scan import resolve_options
     options = resolve_options(cap.rig, fuse, texture, 1, texture_size, fuse_params)
@@ -375,7 +379,7 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
         # 23 monstree photos 8916 points instead of 4023, 0.38 px against 0.47 px)
         params.setdefault("min_track_length", 2)
     values = m.resolve(params)
-    _check_run_memory(cap, f"{m.name} on {images_dir}")
+    _check_run_memory(cap, f"{m.name} on {images_dir}", m, values)
     if not blend:
         summary = reconstruct_capture(cap, m, values, out, None, overwrite, progress, cancelled,
                                       inputs=[images_dir])
@@ -395,10 +399,29 @@ def sfm(images_dir, out, method="bundle_adjustment", focal_px=None, estimate_foc
     return summary
 
 
-def _check_run_memory(cap, what):
-    """The run's images and working arrays against the memory limit, before any work."""
+def _check_run_memory(cap, what, m=None, values=None):
+    """The run's estimated peak memory against the limit, before any work: the images plus,
+    for a two-view method, its cost volume over the range it will search and the capture
+    run's per-pixel arrays; for a voxel method its grid; else a per-pixel figure."""
     sizes = {c.name: (c.height, c.width) for c in cap.cameras}
-    memory.check_run(what, [sizes[fr["camera"]] for fr in cap.frames if fr.get("camera") in sizes])
+    shapes = [sizes[fr["camera"]] for fr in cap.frames if fr.get("camera") in sizes]
+    work, hint = None, "use smaller images"
+    if m is not None and m.pair is not None and cap.rig == "stereo":
+        from ..core.stereo.pipeline import CAPTURE_BYTES_PER_PIXEL, pair_memory, planned_range
+        H, W, dmin, dmax = planned_range(cap, values)
+        work = pair_memory(m.name, values, H, W, dmin, dmax)
+        work.append(("capture run arrays", H * W * CAPTURE_BYTES_PER_PIXEL))
+        hint = "use smaller images or a narrower disparity range (min_disparity, max_disparity)"
+    elif m is not None and m.result == "voxels" and cap.bounds is not None \
+            and "resolution" in values:
+        from ..core.multiview.grid import grid_estimate
+        dims, _, grid = grid_estimate(cap.bounds[0], cap.bounds[1], m.name,
+                                      values["resolution"], values.get("margin", 0.05))
+        px = max((h * w for h, w in shapes), default=0)
+        work = [(f"voxel grid {tuple(int(d) for d in dims)}", grid),
+                ("per-pixel arrays", px * memory.RUN_BYTES_PER_PIXEL)]
+        hint = f"lower the resolution parameter (now {values['resolution']})"
+    memory.check_run(what, shapes, work=work, hint=hint)
 
 
 def scan(obj, rig="stereo", method="ssd", out=None, object_name=None, overrides=None,

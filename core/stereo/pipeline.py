@@ -147,3 +147,88 @@ def run_capture(capture, params, pair, progress=None, cancelled=None, name="ster
                   method=name)
     report(progress, 1.0, "done")
     return DepthMap(depth, camL, disparity=disp, colors=L, mask=mask, extras=extras)
+
+
+#: Peak working memory of each two-view method besides its two float32 input images:
+#: (bytes per pixel of the left image, bytes per cost-volume cell H x W x D). Upper bounds
+#: set above the peaks measured by ``bench/bench_memory.py`` (ru_maxrss of a fresh process
+#: over its baseline, synthetic colour pairs 320x240 D 32 and 640x480 D 64; figures in the
+#: README). The box-window local methods stream the costs (no volume is stored); dp, sgm and
+#: the graph cuts hold their volumes.
+PAIR_MEMORY = {"ssd": (96, 0), "sad": (96, 0), "ncc": (128, 0), "census": (128, 0),
+               "dp": (64, 8), "sgm": (64, 7), "gc_expansion": (64, 28), "gc_swap": (64, 28)}
+
+#: Bytes per cell of a local method's stored volume (``aggregation`` gaussian / shifted or
+#: ``save_dsi``): the volume, its aggregated copy and a work copy.
+STORED_VOLUME_BYTES = 12
+
+#: Per-pixel memory of a capture run besides the method (float32 colour images as read, their
+#: rectified copies, depth, disparity, colours and masks of the result, the metrics against the
+#: ground truth, the point cloud written): measured with bench/bench_memory.py --capture.
+CAPTURE_BYTES_PER_PIXEL = 256
+
+
+def pair_memory(name, params, height, width, min_disparity, max_disparity):
+    """Working memory of two-view method ``name`` on an (height, width) rectified pair.
+
+    Parameters
+    ----------
+    name : str
+        A registered two-view method.
+    params : dict
+        Its resolved parameters.
+    height, width : int
+        Pixels of the left image.
+    min_disparity, max_disparity : int
+        Inclusive disparity range (pixels).
+
+    Returns
+    -------
+    list of (str, int)
+        Parts of the estimate (what, bytes) for :func:`core.memory.check_run`; the images
+        themselves are not included.
+    """
+    H, W = int(height), int(width)
+    D = max(1, int(max_disparity) - int(min_disparity) + 1)
+    params = params or {}
+    if name == "variational":  # the initial method runs first, at full size
+        from ..registry import get
+        init = get(params.get("initial", "dp"))
+        return pair_memory(init.name, init.resolve(), H, W, min_disparity, max_disparity)
+    per_px, per_cell = PAIR_MEMORY.get(name, (64, 8))
+    if name == "coarse_to_fine":  # the finest levels search a band, not the range
+        D = min(D, 2 * int(params.get("band", 2)) + 3)
+    elif name in ("ssd", "sad", "ncc", "census") and (
+            params.get("aggregation", "box") != "box" or params.get("save_dsi")):
+        per_cell = STORED_VOLUME_BYTES
+    if params.get("refine", "none") != "none":
+        per_px += 64
+    parts = [("per-pixel arrays", H * W * per_px)]
+    if per_cell:
+        parts.insert(0, (f"cost volume ({H}, {W}, {D})", H * W * D * per_cell))
+    return parts
+
+
+def planned_range(capture, params):
+    """The disparity range a capture run will search, from the cameras alone (no image read).
+
+    Returns
+    -------
+    (height, width, min_disparity, max_disparity) : int
+        The rectified left image's size and the inclusive range :func:`run_capture` uses.
+    """
+    from .rectify import RectifiedPair, is_rectified, rectification
+    camL, camR = capture.camera("left"), capture.camera("right")
+    b = float(np.linalg.norm(camR.center - camL.center))
+    if is_rectified(camL, camR):
+        cl, cr, applied = camL, camR, False
+    else:
+        cl, cr, _, _ = rectification(camL, camR)
+        applied = True
+    rp = RectifiedPair(None, None, cl, cr, np.eye(3), np.eye(3), b, float(cl.K[0, 0]),
+                       float(cr.K[0, 2] - cl.K[0, 2]), applied, camL)
+    lo, hi = _capture_range(capture, rp)
+    dmin, dmax = params.get("min_disparity", -1), params.get("max_disparity", 0)
+    dmin = lo if dmin is None or dmin < 0 else int(dmin)
+    dmax = hi if dmax is None or dmax <= 0 else int(dmax)
+    return cl.height, cl.width, dmin, max(dmin, dmax)

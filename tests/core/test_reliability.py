@@ -324,19 +324,22 @@ def test_a_glob_matching_too_many_files_stops_early(tmp_path):
 def test_the_memory_limit_covers_the_run_before_it_starts(tmp_path, capsys, monkeypatch,
                                                          capture_folder, pair):
     """Before, only volumes were checked (a 3072x2304 ssd run peaked at 969 MB under a 100 MB
-    limit). The 64x48 stereo capture: 2 frames x 64 x 48 x 3 x 4 B = 72 KB of images plus
-    64 B per pixel = 192 KB of working arrays, 264 KB: refused under 0.2 MB, run under 1 MB."""
+    limit). The run's estimate (images, the method's working memory, a fixed 8 MB) is
+    checked first; per-method figures against measured peaks in test_memory_estimate.py."""
     from scanlab.core import memory
     need = memory.check_run("x", [(48, 64), (48, 64)])
-    assert need == 2 * 48 * 64 * 3 * 4 + 48 * 64 * memory.RUN_BYTES_PER_PIXEL
-    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.2")
+    assert need == 2 * 48 * 64 * 3 * 4 + 48 * 64 * memory.RUN_BYTES_PER_PIXEL + \
+        memory.RUN_FIXED_BYTES
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "4")
     out = tmp_path / "out"
     code, _, err = run_main(capsys, "reconstruct", str(capture_folder), "--method", "ssd",
                             "--out", str(out))
     line = one_error_line(code, err)
-    assert "needs at least 0.26 MB" in line and "over the limit of 0.20 MB" in line, line
+    assert "ssd on" in line and "needs up to" in line and "over the limit of 4.00 MB" in line, \
+        line
     assert not out.exists() and not any(p.name.startswith(".out") for p in tmp_path.iterdir())
-    code, _, err = run_main(capsys, *_stereo(pair))  # 24 x 32 grey: 6 KB + 48 KB, runs
+    monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "64")
+    code, _, err = run_main(capsys, *_stereo(pair))  # 24 x 32 grey: 8.1 MB, runs
     assert code == 0, err
     monkeypatch.setenv("SCANLAB_MEMORY_LIMIT_MB", "0.01")
     code, _, err = run_main(capsys, *_stereo(pair, "--force"))
