@@ -208,6 +208,61 @@ def atomic_write_bytes(path, data):
         raise
 
 
+def atomic_write_files(items):
+    """Write several files so that either all of them are written or none changes.
+
+    Parameters
+    ----------
+    items : list of (path, bytes)
+
+    Each goes to a temporary file beside it first; the earlier versions are moved aside, the
+    new files renamed in, and the earlier versions deleted only when every rename succeeded.
+    On any failure the files written so far are removed and the earlier versions put back; an
+    ``OSError`` becomes an :class:`OutputError` naming the path it concerned.
+    """
+    tmps, moved, placed, created = {}, {}, [], []
+    current = None
+    try:
+        for path, data in items:
+            current = path = os.fspath(path)
+            folder = os.path.dirname(os.path.abspath(path))
+            created += _makedirs(folder)
+            with defer_sigint():
+                fd, tmps[path] = tempfile.mkstemp(dir=folder, prefix=".tmp-",
+                                                  suffix=os.path.basename(path)[-40:])
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+        with defer_sigint():
+            for path, _ in items:
+                current = path = os.fspath(path)
+                if os.path.lexists(path):
+                    aside = tmps[path] + ".old"
+                    os.rename(path, aside)
+                    moved[path] = aside
+                os.rename(tmps[path], path)
+                del tmps[path]
+                placed.append(path)
+        for aside in moved.values():
+            try:
+                os.unlink(aside)
+            except OSError:
+                pass
+    except BaseException as err:
+        with defer_sigint():  # a second Ctrl-C must not stop the clean-up halfway
+            for path in placed:
+                if os.path.lexists(path):
+                    os.unlink(path)
+            for path, aside in moved.items():
+                os.replace(aside, path)
+            for tmp in tmps.values():
+                if os.path.lexists(tmp):
+                    os.unlink(tmp)
+            _remove_created(created)
+        if isinstance(err, OSError) and not isinstance(err, ScanLabError):
+            raise OutputError(describe_os_error(err, current)) from err
+        raise
+
+
 @contextmanager
 def atomic_folder(final, overwrite=False, what="folder", inputs=()):
     """Yield a temporary folder beside ``final`` that becomes ``final`` when the block succeeds.

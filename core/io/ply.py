@@ -17,7 +17,12 @@ _MAX_ELEMENTS = 1 << 27
 
 
 def write_ply(path, points, colors=None, normals=None, faces=None, attributes=None):
-    """Write a point cloud or triangle mesh as binary PLY, atomically.
+    """Write a point cloud or triangle mesh as binary PLY, atomically (see :func:`ply_bytes`)."""
+    atomic_write_bytes(path, ply_bytes(points, colors, normals, faces, attributes))
+
+
+def ply_bytes(points, colors=None, normals=None, faces=None, attributes=None):
+    """A point cloud or triangle mesh as the bytes of a binary PLY file.
 
     Parameters
     ----------
@@ -29,6 +34,10 @@ def write_ply(path, points, colors=None, normals=None, faces=None, attributes=No
         Triangles as vertex indices.
     attributes : dict of str -> (N,) float, optional
         Extra per-vertex scalars (e.g. ``confidence``), written as float properties.
+
+    Returns
+    -------
+    bytes
     """
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     n = len(pts)
@@ -72,7 +81,7 @@ def write_ply(path, points, colors=None, normals=None, faces=None, attributes=No
         rec["v"] = f
         body.append(rec.tobytes())
     header.append("end_header")
-    atomic_write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + b"".join(body))
+    return ("\n".join(header) + "\n").encode("ascii") + b"".join(body)
 
 
 def _check_len(a, n, what):

@@ -453,7 +453,8 @@ def merge_files(paths, out, method="tsdf", params=None, report_path=None, progre
     import json
     import os
     import time
-    from ..io.atomic import atomic_write_bytes
+    from ..io.atomic import atomic_write_files
+    from ..io.ply import ply_bytes
     if len(paths) < 2:
         raise InputError("merge needs at least two scans")
     if method not in MERGE_METHODS:
@@ -480,12 +481,14 @@ def merge_files(paths, out, method="tsdf", params=None, report_path=None, progre
     colors = cols if all(c is not None for c in cols) else None
     mesh, reg = merge_scans(pts, nrm, method, params=params, names=names, colors=colors,
                             progress=subrange(progress, 0.02, 1.0), cancelled=cancelled)
-    mesh.save(out)
     body = registration_json(reg, names)
     body.update(inputs=[os.path.abspath(os.fspath(p)) for p in paths], method=method,
                 params=resolve_params(params), notes=notes, mesh=os.path.abspath(out),
                 vertices=int(len(mesh.vertices)), faces=int(len(mesh.faces)),
                 seconds=round(time.time() - t0, 2))
+    files = [(out, ply_bytes(mesh.vertices, mesh.colors, mesh.normals, mesh.faces,
+                             mesh.attributes))]
     if report_path is not None:
-        atomic_write_bytes(report_path, json.dumps(body, indent=2).encode())
+        files.append((report_path, json.dumps(body, indent=2).encode()))
+    atomic_write_files(files)  # the mesh and its report together, or neither
     return mesh, body

@@ -154,6 +154,9 @@ def inputs(tmp_path_factory):
     sphere = rng.normal(size=(400, 3))
     sphere /= np.linalg.norm(sphere, axis=1)[:, None]
     write_ply(root / "sphere.ply", sphere, normals=sphere)
+    # two overlapping halves of the sphere for merge (its mesh and merge.json both go out)
+    write_ply(root / "half_a.ply", sphere[sphere[:, 0] > -0.3], normals=sphere[sphere[:, 0] > -0.3])
+    write_ply(root / "half_b.ply", sphere[sphere[:, 0] < 0.3], normals=sphere[sphere[:, 0] < 0.3])
     assert cli.main(["export", str(cap), "--format", "middlebury",
                      "--out", str(root / "mb")]) == 0
     return root
@@ -172,6 +175,8 @@ def _commands(d, out):
         "import-capture": ["import-capture", f"{d}/mb", "--out", out],
         "align": ["align", f"{d}/a.ply", f"{d}/b.ply", "--out", out + ".ply"],
         "mesh": ["mesh", f"{d}/sphere.ply", "--set", "depth=5", "--out", out + ".ply"],
+        "merge": ["merge", f"{d}/half_a.ply", f"{d}/half_b.ply", "--set", "resolution=32",
+                  "--out", out + ".ply"],
     }
 
 
@@ -207,7 +212,7 @@ def test_every_writer_survives_a_failing_disk_at_every_write(work, capsys, monke
     assert total >= 3, total  # a folder or temporary file, its data, the rename at least
     if not existing:  # the clean run's output goes: the runs below start without one
         shutil.rmtree(out, ignore_errors=True)
-        for ext in (".pfm", ".png", ".ply"):
+        for ext in (".pfm", ".png", ".ply", ".merge.json"):
             if os.path.exists(out + ext):
                 os.unlink(out + ext)
     before = tree(work)
