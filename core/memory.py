@@ -65,7 +65,8 @@ def check_allocation(what, shape, itemsize, hint=""):
 RUN_BYTES_PER_PIXEL = 64
 
 #: What every run allocates whatever its size (numba's thread workspaces, allocator arenas):
-#: measured 3.6-7.3 MB above the post-import baseline on the smallest stereo runs.
+#: measured 3.6-7.3 MB above the post-import baseline on the smallest stereo runs. A run that
+#: compiles its numba kernels (the first after an install) needs ~15 MB more, not counted.
 RUN_FIXED_BYTES = 8 * 1024 ** 2
 
 

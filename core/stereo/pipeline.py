@@ -151,10 +151,10 @@ def run_capture(capture, params, pair, progress=None, cancelled=None, name="ster
 
 #: Peak working memory of each two-view method besides its two float32 input images:
 #: (bytes per pixel of the left image, bytes per cost-volume cell H x W x D). Upper bounds
-#: set above the peaks measured by ``bench/bench_memory.py`` (ru_maxrss of a fresh process
-#: over its baseline, synthetic colour pairs 320x240 D 32 and 640x480 D 64; figures in the
-#: README). The box-window local methods stream the costs (no volume is stored); dp, sgm and
-#: the graph cuts hold their volumes.
+#: set above the peaks measured by ``bench/bench_memory.py`` (VmHWM of a fresh process over
+#: its resident size before the run, random colour pairs 320x240 D 32 and 640x480 D 64:
+#: estimate / measured 1.35-1.68). The box-window local methods stream the costs (no volume
+#: is stored); dp, sgm and the graph cuts hold their volumes (measured 5, 5.3, 19-24 B/cell).
 PAIR_MEMORY = {"ssd": (96, 0), "sad": (96, 0), "ncc": (128, 0), "census": (128, 0),
                "dp": (64, 8), "sgm": (64, 7), "gc_expansion": (64, 28), "gc_swap": (64, 28)}
 
@@ -162,9 +162,10 @@ PAIR_MEMORY = {"ssd": (96, 0), "sad": (96, 0), "ncc": (128, 0), "census": (128, 
 #: ``save_dsi``): the volume, its aggregated copy and a work copy.
 STORED_VOLUME_BYTES = 12
 
-#: Per-pixel memory of a capture run besides the method (float32 colour images as read, their
-#: rectified copies, depth, disparity, colours and masks of the result, the metrics against the
-#: ground truth, the point cloud written): measured with bench/bench_memory.py --capture.
+#: Per-pixel memory of a capture run besides the method (rectified copies, depth, disparity,
+#: colours and masks of the result, the metrics against the ground truth, the point cloud
+#: written): ``reconstruct`` of the synthetic capture peaked at 307-339 B/px in all
+#: (bench/bench_memory.py), estimate / measured 1.28-1.99 with this figure.
 CAPTURE_BYTES_PER_PIXEL = 256
 
 

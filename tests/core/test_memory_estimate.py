@@ -2,10 +2,11 @@
 is an upper bound of its peak, per method family: two-view methods from the cost volume they
 hold (H x W x D), voxel methods from their grid, the others from a per-pixel figure.
 
-Measured (bench/bench_memory.py, ru_maxrss of a fresh process over its baseline, random
-colour pairs; estimate / measured): ssd 1.41-1.80, census 1.64-1.77, dp 1.78-1.83,
-sgm 1.60-1.93, gc_expansion 1.23-1.31 at 320x240 D 32 and 640x480 D 64; reconstruct of the
-synthetic capture 320x240 / 640x480: ssd 1.47 / 1.18, sgm 2.00 / 1.90."""
+Measured (bench/bench_memory.py: VmHWM of a fresh process over its resident size before the
+run, after a warm-up run; random colour pairs 320x240 D 32 / 640x480 D 64; estimate /
+measured): ssd 1.63 / 1.44, census 1.64 / 1.48, dp 1.58 / 1.66, sgm 1.68 / 1.48,
+gc_expansion 1.35 / 1.47; reconstruct of the synthetic capture 320x240 / 640x480 (D 22 / 39):
+ssd 1.58 / 1.28, sgm 1.99 / 1.90."""
 
 import subprocess
 import sys
@@ -43,8 +44,8 @@ def colour_pair(tmp_path):
 def test_a_run_over_the_limit_is_refused_in_one_line(colour_pair, capsys, monkeypatch, method,
                                                      limit_mb):
     """160x120 colour, D 64: the old floor (1.6 MB) passed both limits; ssd needs up to
-    9.7 MB (no volume, it streams), sgm 18.3 MB (its 7 B x 160 x 120 x 64 volumes). The ssd
-    limit would pass sgm's old floor too: the cost volume is what refuses sgm at 12 MB."""
+    10.2 MB (no volume, it streams), sgm 18 MB (its 7 B x 160 x 120 x 64 volumes): the cost
+    volume is what refuses sgm at 12 MB, where ssd would run."""
     need = _estimate(method, 120, 160, 64)
     limit = limit_mb * 1024 ** 2
     assert _old_floor(120, 160) < limit < need
@@ -113,8 +114,9 @@ print(status("VmHWM:") - base)
 
 
 def test_the_ssd_estimate_is_above_its_measured_peak(monkeypatch):
-    """A fresh process, 320x240 colour, D 32: peak 8.0-10.3 MB measured over the baseline
-    after a warm-up run (tracemalloc would miss numba's arrays), estimate 14.4 MB."""
+    """A fresh process, 320x240 colour, D 32: peak 10.3 MB over the resident size after a
+    warm-up run, estimate 16.8 MB. VmHWM, reset by clear_refs: ru_maxrss of a child keeps its
+    parent's peak across exec (32 MB read here under pytest), tracemalloc misses numba."""
     monkeypatch.delenv("SCANLAB_MEMORY_LIMIT_MB", raising=False)
     done = subprocess.run([sys.executable, "-c", _PEAK], capture_output=True, text=True,
                           timeout=120)
