@@ -27,12 +27,17 @@ from .rectify import depth_resolution, rectify_pair, to_original_left
 RANGE_MARGIN = 2
 
 
-def stereo_images(capture, color=True):
-    """(left_camera, right_camera, left_image, right_image) of a stereo capture."""
+def stereo_cameras(capture):
+    """(left_camera, right_camera) of a stereo capture, or a CaptureError naming them."""
     try:
-        camL, camR = capture.camera("left"), capture.camera("right")
+        return capture.camera("left"), capture.camera("right")
     except CaptureError as err:
         raise CaptureError(f"a stereo capture needs cameras 'left' and 'right': {err}") from None
+
+
+def stereo_images(capture, color=True):
+    """(left_camera, right_camera, left_image, right_image) of a stereo capture."""
+    camL, camR = stereo_cameras(capture)
     fl, fr = capture.frames_of("left"), capture.frames_of("right")
     if not fl or not fr:
         raise CaptureError("a stereo capture needs one frame of camera 'left' and one of "
@@ -219,7 +224,7 @@ def planned_range(capture, params):
         The rectified left image's size and the inclusive range :func:`run_capture` uses.
     """
     from .rectify import RectifiedPair, is_rectified, rectification
-    camL, camR = capture.camera("left"), capture.camera("right")
+    camL, camR = stereo_cameras(capture)
     b = float(np.linalg.norm(camR.center - camL.center))
     if is_rectified(camL, camR):
         cl, cr, applied = camL, camR, False
