@@ -95,7 +95,8 @@ def _row(kind, method, H, W, D, peak):
 
 def main():
     os.environ["SCANLAB_MEMORY_LIMIT_MB"] = ""
-    for method in ("ssd", "census", "dp", "sgm", "gc_expansion"):
+    for method in ("ssd", "sad", "ncc", "census", "dp", "sgm", "coarse_to_fine", "variational",
+                   "gc_expansion"):
         for H, W, D in ((240, 320, 32), (480, 640, 64)):
             _row("stereo", method, H, W, D, int(measure(STEREO_RUN, method, H, W, D)[0]))
     for method in ("ssd", "sgm"):

@@ -158,10 +158,11 @@ def run_capture(capture, params, pair, progress=None, cancelled=None, name="ster
 #: (bytes per pixel of the left image, bytes per cost-volume cell H x W x D). Upper bounds
 #: set above the peaks measured by ``bench/bench_memory.py`` (VmHWM of a fresh process over
 #: its resident size before the run, random colour pairs 320x240 D 32 and 640x480 D 64:
-#: estimate / measured 1.35-1.68). The box-window local methods stream the costs (no volume
+#: estimate / measured 1.35-1.71). The box-window local methods stream the costs (no volume
 #: is stored); dp, sgm and the graph cuts hold their volumes (measured 5, 5.3, 19-24 B/cell).
 PAIR_MEMORY = {"ssd": (96, 0), "sad": (96, 0), "ncc": (128, 0), "census": (128, 0),
-               "dp": (64, 8), "sgm": (64, 7), "gc_expansion": (64, 28), "gc_swap": (64, 28)}
+               "dp": (64, 8), "sgm": (64, 7), "gc_expansion": (64, 28), "gc_swap": (64, 28),
+               "coarse_to_fine": (128, 12)}
 
 #: Bytes per cell of a local method's stored volume (``aggregation`` gaussian / shifted or
 #: ``save_dsi``): the volume, its aggregated copy and a work copy.
@@ -202,7 +203,7 @@ def pair_memory(name, params, height, width, min_disparity, max_disparity):
         init = get(params.get("initial", "dp"))
         return pair_memory(init.name, init.resolve(), H, W, min_disparity, max_disparity)
     per_px, per_cell = PAIR_MEMORY.get(name, (64, 8))
-    if name == "coarse_to_fine":  # the finest levels search a band, not the range
+    if name == "coarse_to_fine":  # the finer levels search a band (the top level is smaller)
         D = min(D, 2 * int(params.get("band", 2)) + 3)
     elif name in ("ssd", "sad", "ncc", "census") and (
             params.get("aggregation", "box") != "box" or params.get("save_dsi")):

@@ -5,8 +5,9 @@ hold (H x W x D), voxel methods from their grid, the others from a per-pixel fig
 Measured (bench/bench_memory.py: VmHWM of a fresh process over its resident size before the
 run, after a warm-up run; random colour pairs 320x240 D 32 / 640x480 D 64; estimate /
 measured): ssd 1.63 / 1.44, census 1.64 / 1.48, dp 1.58 / 1.66, sgm 1.68 / 1.48,
-gc_expansion 1.35 / 1.47; reconstruct of the synthetic capture 320x240 / 640x480 (D 22 / 39):
-ssd 1.58 / 1.28, sgm 1.99 / 1.90."""
+gc_expansion 1.35 / 1.47 (sad, ncc, coarse_to_fine, variational, gc_swap 1.26-1.71);
+reconstruct of the synthetic capture 320x240 / 640x480 (D 22 / 39): ssd 1.58 / 1.28,
+sgm 1.99 / 1.90."""
 
 import subprocess
 import sys
