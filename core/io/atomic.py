@@ -225,6 +225,8 @@ def atomic_write_files(items):
     try:
         for path, data in items:
             current = path = os.fspath(path)
+            if os.path.isdir(path) and not os.path.islink(path):  # never moved aside
+                raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), path)
             folder = os.path.dirname(os.path.abspath(path))
             created += _makedirs(folder)
             with defer_sigint():
