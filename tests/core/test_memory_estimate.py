@@ -119,6 +119,11 @@ def test_the_ssd_estimate_is_above_its_measured_peak(monkeypatch):
     warm-up run, estimate 16.8 MB. VmHWM, reset by clear_refs: ru_maxrss of a child keeps its
     parent's peak across exec (32 MB read here under pytest), tracemalloc misses numba."""
     monkeypatch.delenv("SCANLAB_MEMORY_LIMIT_MB", raising=False)
+    # a first process runs the measured call once, so that every kernel it takes is in the
+    # numba cache: with a cold cache (a fresh clone) a kernel compiled during the measurement
+    # adds about 7 MB, which the estimate does not count
+    warm = _PEAK.replace('print(status("VmHWM:") - base)', "")
+    subprocess.run([sys.executable, "-c", warm], check=True, capture_output=True, timeout=300)
     done = subprocess.run([sys.executable, "-c", _PEAK], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
