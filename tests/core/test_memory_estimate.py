@@ -102,9 +102,14 @@ H, W, D = 240, 320, 32
 def pair(h, w, d):
     img = (np.random.default_rng(0).random((h, w + d, 3)) * 255).astype(np.uint8)
     return img[:, d:].copy(), img[:, :w].copy()
-api.stereo(*pair(24, 32, 2), method="ssd", max_disparity=4)
 L, R = pair(H, W, D // 2)
+# the warm-up is the measured call itself, so nothing compiles during the measurement (a cold
+# numba cache adds about 7 MB), and malloc_trim hands its freed memory back so that the
+# measured call cannot reuse it unseen
+api.stereo(L, R, method="ssd", max_disparity=D - 1)
 gc.collect()
+import ctypes
+ctypes.CDLL("libc.so.6").malloc_trim(0)
 def status(key):  # kB -> bytes
     return 1024 * int(next(l for l in open("/proc/self/status") if l.startswith(key)).split()[1])
 open("/proc/self/clear_refs", "w").write("5")  # peak RSS (VmHWM) := current RSS
@@ -115,15 +120,10 @@ print(status("VmHWM:") - base)
 
 
 def test_the_ssd_estimate_is_above_its_measured_peak(monkeypatch):
-    """A fresh process, 320x240 colour, D 32: peak 10.3 MB over the resident size after a
-    warm-up run, estimate 16.8 MB. VmHWM, reset by clear_refs: ru_maxrss of a child keeps its
+    """A fresh process, 320x240 colour, D 32: peak 8.0-8.8 MB over the resident size after a
+    warm-up run of the same call (cold or warm numba cache), estimate 17.6 MB. VmHWM, reset by clear_refs: ru_maxrss of a child keeps its
     parent's peak across exec (32 MB read here under pytest), tracemalloc misses numba."""
     monkeypatch.delenv("SCANLAB_MEMORY_LIMIT_MB", raising=False)
-    # a first process runs the measured call once, so that every kernel it takes is in the
-    # numba cache: with a cold cache (a fresh clone) a kernel compiled during the measurement
-    # adds about 7 MB, which the estimate does not count
-    warm = _PEAK.replace('print(status("VmHWM:") - base)', "")
-    subprocess.run([sys.executable, "-c", warm], check=True, capture_output=True, timeout=300)
     done = subprocess.run([sys.executable, "-c", _PEAK], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
